@@ -1,0 +1,197 @@
+"""`AbstractGeometry`: the single-point kernels and the batched public API, written once.
+
+Every geometry implements a handful of private kernels that act on **one point**
+(`_sdf(x)` with `x` of shape `(dim,)`) or on a whole static-size sample (`_boundary_quadrature`).
+The public methods accept points of shape `(..., dim)`, flatten, `vmap` the kernel and restore
+the batch shape, so one rule serves `shape.distance(pt)`, `shape.contains(points)` and
+`shape.distance(x[..., :2])` alike, under `jit`, `vmap` and `grad`.
+
+Sign convention: negative inside, zero on the boundary, positive outside, and
+`contains(x) == (distance(x) <= 0)` (the boundary counts as inside).
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Bool, Float, PRNGKeyArray
+
+from ._numerics import as_float_array, safe_normalize
+
+
+class BoundarySample(NamedTuple):
+    """Boundary quadrature: `sum(weights * f(points))` estimates the integral of f over the
+    boundary, and `sum(weights)` the boundary measure (arc length in 2D, area in 3D)."""
+
+    points: Float[Array, "n dim"]
+    normals: Float[Array, "n dim"]
+    weights: Float[Array, " n"]
+
+
+def _check_points(geometry: AbstractGeometry, x: ArrayLike) -> Array:
+    x = as_float_array(x)
+    if x.ndim == 0 or x.shape[-1] != geometry.dim:
+        raise ValueError(
+            f"points must have shape (..., {geometry.dim}) for a {geometry.dim}D "
+            f"{type(geometry).__name__}, got shape {tuple(x.shape)}"
+        )
+    return x
+
+
+def _check_n_points(n_points) -> int:
+    if isinstance(n_points, bool) or not isinstance(n_points, int) or n_points < 1:
+        raise ValueError(f"n_points must be a positive Python int, got {n_points!r}")
+    return n_points
+
+
+@eqx.filter_jit
+def _distance(geometry: AbstractGeometry, x: Array) -> Array:
+    flat = x.reshape(-1, geometry.dim)
+    return jax.vmap(geometry._sdf)(flat).reshape(x.shape[:-1])
+
+
+@eqx.filter_jit
+def _normal(geometry: AbstractGeometry, x: Array) -> Array:
+    flat = x.reshape(-1, geometry.dim)
+    return jax.vmap(geometry._normal)(flat).reshape(x.shape)
+
+
+@eqx.filter_jit
+def _quadrature(geometry: AbstractGeometry, n_points: int, key: PRNGKeyArray) -> BoundarySample:
+    return geometry._boundary_quadrature(n_points, key)
+
+
+@eqx.filter_jit
+def _interior(geometry: AbstractGeometry, n_points: int, key: PRNGKeyArray) -> Array:
+    return geometry._sample_interior(n_points, key)
+
+
+class AbstractGeometry(eqx.Module):
+    """A region of R^dim described by an exact (or bounded) signed distance function.
+
+    Subclasses implement the one-point kernel `_sdf`, the axis-aligned `bounds`, and the two
+    samplers; everything public is implemented here once and never overridden.
+    """
+
+    # ---------------------------------------------------------------- abstract kernels
+    @property
+    @abc.abstractmethod
+    def dim(self) -> int:
+        """Ambient dimension (2 or 3); a static Python int."""
+
+    @property
+    @abc.abstractmethod
+    def bounds(self) -> Float[Array, "dim 2"]:
+        """Axis-aligned bounding box: row i is `(min_i, max_i)`. Always contains the shape."""
+
+    @abc.abstractmethod
+    def _sdf(self, x: Float[Array, " dim"]) -> Float[Array, ""]:
+        """Signed distance at one point."""
+
+    @abc.abstractmethod
+    def _boundary_quadrature(self, n: int, key: PRNGKeyArray) -> BoundarySample:
+        """Exactly `n` boundary points, uniform in boundary measure, with normals and weights."""
+
+    @abc.abstractmethod
+    def _sample_interior(self, n: int, key: PRNGKeyArray) -> Float[Array, "n dim"]:
+        """Exactly `n` points uniform in area / volume."""
+
+    @abc.abstractmethod
+    def _boundary_pieces(
+        self, m: int, key: PRNGKeyArray
+    ) -> tuple[Float[Array, "k dim"], Float[Array, " k"]]:
+        """Candidates for CSG boundary sampling: `m` uniform points on the boundary of every
+        primitive leaf below this node, each tagged with the measure of its leaf."""
+
+    # ---------------------------------------------------------------- kernels built on _sdf
+    def _normal(self, x: Float[Array, " dim"]) -> Float[Array, " dim"]:
+        """Outward unit normal at one point: the normalised gradient of the SDF."""
+        return safe_normalize(jax.grad(self._sdf)(x))
+
+    # ---------------------------------------------------------------- public batched API
+    def distance(self, x: Float[ArrayLike, "... dim"]) -> Float[Array, "..."]:
+        """Signed distance at points of shape `(..., dim)`; returns shape `(...)`.
+
+        Negative inside, zero on the boundary, positive outside.
+        """
+        return _distance(self, _check_points(self, x))
+
+    def contains(self, x: Float[ArrayLike, "... dim"]) -> Bool[Array, "..."]:
+        """Whether points of shape `(..., dim)` lie in the closed region (boundary included)."""
+        return self.distance(x) <= 0
+
+    def compute_normal(self, x: Float[ArrayLike, "... dim"]) -> Float[Array, "... dim"]:
+        """Outward unit normal (normalised SDF gradient) at points `(..., dim)`.
+
+        Finite and unit everywhere: where the gradient vanishes (a ball's centre) it falls back
+        to the first coordinate axis; at corners and seams it is the normalised average of the
+        one-sided gradients.
+        """
+        return _normal(self, _check_points(self, x))
+
+    def sample_boundary(self, n_points: int, key: PRNGKeyArray) -> Float[Array, "n_points dim"]:
+        """`n_points` points uniform with respect to arc length (2D) or surface area (3D)."""
+        return self.boundary_quadrature(n_points, key).points
+
+    def boundary_quadrature(self, n_points: int, key: PRNGKeyArray) -> BoundarySample:
+        """Uniform boundary points with outward normals and equal weights summing to the
+        boundary measure (exact for primitives, a Monte-Carlo estimate for CSG results)."""
+        return _quadrature(self, _check_n_points(n_points), key)
+
+    def sample_interior(self, n_points: int, key: PRNGKeyArray) -> Float[Array, "n_points dim"]:
+        """`n_points` points uniform with respect to area (2D) or volume (3D)."""
+        return _interior(self, _check_n_points(n_points), key)
+
+    # ---------------------------------------------------------------- CSG operators
+    def __or__(self, other: AbstractGeometry) -> AbstractGeometry:
+        from .csg import union
+
+        return union(self, other)
+
+    def __and__(self, other: AbstractGeometry) -> AbstractGeometry:
+        from .csg import intersection
+
+        return intersection(self, other)
+
+    def __sub__(self, other: AbstractGeometry) -> AbstractGeometry:
+        from .csg import difference
+
+        return difference(self, other)
+
+
+class AbstractPrimitive(AbstractGeometry):
+    """A primitive shape: exact SDF, exact measures and a reparameterised boundary sampler.
+
+    Subclasses implement `_boundary_point(key) -> (point, normal)`: one point uniform on the
+    boundary written as a differentiable function of the parameters and the noise drawn from
+    `key`, so Monte-Carlo boundary integrals are differentiable in the shape parameters.
+    """
+
+    @property
+    @abc.abstractmethod
+    def measure(self) -> Float[Array, ""]:
+        """Exact area (2D) or volume (3D)."""
+
+    @property
+    @abc.abstractmethod
+    def boundary_measure(self) -> Float[Array, ""]:
+        """Exact perimeter (2D) or surface area (3D)."""
+
+    @abc.abstractmethod
+    def _boundary_point(
+        self, key: PRNGKeyArray
+    ) -> tuple[Float[Array, " dim"], Float[Array, " dim"]]:
+        """One boundary point, uniform in boundary measure, and its outward unit normal."""
+
+    def _boundary_quadrature(self, n: int, key: PRNGKeyArray) -> BoundarySample:
+        points, normals = jax.vmap(self._boundary_point)(jax.random.split(key, n))
+        weights = jnp.full((n,), self.boundary_measure / n)
+        return BoundarySample(points, normals, weights)
+
+    def _boundary_pieces(self, m: int, key: PRNGKeyArray):
+        points, _ = jax.vmap(self._boundary_point)(jax.random.split(key, m))
+        return points, jnp.full((m,), self.boundary_measure)

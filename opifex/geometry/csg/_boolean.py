@@ -1,0 +1,144 @@
+"""Sharp CSG: union (min), intersection (max) and difference (max(a, -b)).
+
+Where each node's distance is exact (|value| is the true distance to the result's boundary)
+and where it is only a 1-Lipschitz bound with the right sign (|value| <= true distance):
+
+| node         | exact                         | bound                                   |
+|--------------|-------------------------------|-----------------------------------------|
+| union        | outside the union             | inside (true depth can be larger)       |
+| intersection | inside the intersection       | outside (true distance can be larger)   |
+| difference   | inside A - B                  | outside                                 |
+
+These hold when the operands' SDFs are exact; for nested trees the claim composes on the same
+side (e.g. a difference of differences is exact inside).  `contains` is exact set logic
+everywhere, because min/max preserve the sign of the operands.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float, PRNGKeyArray
+
+from .._base import AbstractGeometry
+from ..sampling import bounding_box_interior, csg_boundary_quadrature
+
+
+def _check_operands(a, b, op: str) -> None:
+    for name, g in (("a", a), ("b", b)):
+        if not isinstance(g, AbstractGeometry):
+            raise ValueError(
+                f"{op}: operand {name} must be an opifex geometry, got {type(g).__name__}"
+            )
+    if a.dim != b.dim:
+        raise ValueError(f"{op}: operands must have the same dimension, got {a.dim}D and {b.dim}D")
+
+
+class AbstractCSG(AbstractGeometry):
+    """A binary CSG node over operands `a` and `b`."""
+
+    a: eqx.AbstractVar[AbstractGeometry]
+    b: eqx.AbstractVar[AbstractGeometry]
+
+    @property
+    def dim(self) -> int:
+        return self.a.dim
+
+    def _boundary_pieces(self, m: int, key: PRNGKeyArray):
+        import jax
+
+        ka, kb = jax.random.split(key)
+        pa, ma = self.a._boundary_pieces(m, ka)
+        pb, mb = self.b._boundary_pieces(m, kb)
+        return jnp.concatenate([pa, pb]), jnp.concatenate([ma, mb])
+
+    def _boundary_quadrature(self, n: int, key: PRNGKeyArray):
+        return csg_boundary_quadrature(self, n, key)
+
+    def _sample_interior(self, n: int, key: PRNGKeyArray):
+        return bounding_box_interior(self, n, key)
+
+
+class Union(AbstractCSG):
+    """A ∪ B, SDF min(a, b): exact outside, a bound inside."""
+
+    a: AbstractGeometry
+    b: AbstractGeometry
+
+    def __check_init__(self):
+        _check_operands(self.a, self.b, "union")
+
+    @property
+    def bounds(self) -> Float[Array, "dim 2"]:
+        ba, bb = self.a.bounds, self.b.bounds
+        return jnp.stack([jnp.minimum(ba[:, 0], bb[:, 0]), jnp.maximum(ba[:, 1], bb[:, 1])], -1)
+
+    def _sdf(self, x):
+        return jnp.minimum(self.a._sdf(x), self.b._sdf(x))
+
+
+class Intersection(AbstractCSG):
+    """A ∩ B, SDF max(a, b): exact inside, a bound outside."""
+
+    a: AbstractGeometry
+    b: AbstractGeometry
+
+    def __check_init__(self):
+        _check_operands(self.a, self.b, "intersection")
+
+    @property
+    def bounds(self) -> Float[Array, "dim 2"]:
+        ba, bb = self.a.bounds, self.b.bounds
+        lo = jnp.maximum(ba[:, 0], bb[:, 0])
+        hi = jnp.maximum(jnp.minimum(ba[:, 1], bb[:, 1]), lo)  # empty overlap: a flat box
+        return jnp.stack([lo, hi], -1)
+
+    def _sdf(self, x):
+        return jnp.maximum(self.a._sdf(x), self.b._sdf(x))
+
+
+class Difference(AbstractCSG):
+    """A - B, SDF max(a, -b): exact inside, a bound outside."""
+
+    a: AbstractGeometry
+    b: AbstractGeometry
+
+    def __check_init__(self):
+        _check_operands(self.a, self.b, "difference")
+
+    @property
+    def bounds(self) -> Float[Array, "dim 2"]:
+        return self.a.bounds
+
+    def _sdf(self, x):
+        return jnp.maximum(self.a._sdf(x), -self.b._sdf(x))
+
+
+def union(first: AbstractGeometry, *others: AbstractGeometry) -> AbstractGeometry:
+    """Union of two or more geometries (folded left): `union(a, b, c) == (a | b) | c`."""
+    if not others:
+        raise ValueError("union needs at least two geometries")
+    out = first
+    for g in others:
+        out = Union(out, g)
+    return out
+
+
+def intersection(first: AbstractGeometry, *others: AbstractGeometry) -> AbstractGeometry:
+    """Intersection of two or more geometries (folded left)."""
+    if not others:
+        raise ValueError("intersection needs at least two geometries")
+    out = first
+    for g in others:
+        out = Intersection(out, g)
+    return out
+
+
+def difference(first: AbstractGeometry, *others: AbstractGeometry) -> AbstractGeometry:
+    """`first` minus each of `others` in turn: `difference(a, b, c) == (a - b) - c`."""
+    if not others:
+        raise ValueError("difference needs at least two geometries")
+    out = first
+    for g in others:
+        out = Difference(out, g)
+    return out

@@ -1,0 +1,142 @@
+"""Exact rejection sampling with static output shapes.
+
+`rejection_fill` runs rounds of `m` proposals inside `lax.while_loop` until `n` have been
+accepted, so the output is always exactly `n` accepted samples (never padded with points that
+failed the test).  Each round's proposals are shuffled before they are written, so truncating
+the last round keeps a uniformly random subset and the result is an exact draw from the
+proposal distribution conditioned on acceptance.  If the acceptance rate is so low that
+`max_rounds` rounds do not fill the buffer, an `EqxRuntimeError` names the shortfall.
+
+The samplers here are not reverse-differentiable in the geometry's parameters (their points
+are `stop_gradient`-ed): use a primitive's reparameterised sampler when you need gradients of
+boundary integrals with respect to shape parameters.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float, PRNGKeyArray
+
+from .._numerics import eps
+
+MAX_ROUNDS = 2000
+MIN_PROPOSALS = 1024
+
+
+def rejection_fill(
+    key: PRNGKeyArray,
+    n: int,
+    m: int,
+    dim: int,
+    dtype,
+    propose: Callable[[PRNGKeyArray], tuple[Array, Array, Array]],
+    what: str,
+    max_rounds: int = MAX_ROUNDS,
+) -> tuple[Float[Array, "n dim"], Float[Array, ""]]:
+    """Draw `n` accepted points; return them and the mean per-round sum of `stat`.
+
+    `propose(key) -> (points (m, dim), accept (m,) bool, stat (m,))`.  The returned statistic
+    is `sum(stat)` averaged over the rounds that ran (used for Monte-Carlo measure estimates).
+    """
+
+    def cond(state):
+        _, _, count, rounds, _ = state
+        return (count < n) & (rounds < max_rounds)
+
+    def body(state):
+        key, buf, count, rounds, stat_sum = state
+        key, k_prop, k_perm = jax.random.split(key, 3)
+        points, accept, stat = propose(k_prop)
+        perm = jax.random.permutation(k_perm, m)
+        points, accept = points[perm], accept[perm]
+        accepted = accept.astype(jnp.int32)
+        slot = count + jnp.cumsum(accepted) - 1
+        slot = jnp.where(accept & (slot < n), slot, n)  # n is out of range: dropped
+        buf = buf.at[slot].set(points, mode="drop")
+        count = jnp.minimum(count + jnp.sum(accepted), n).astype(jnp.int32)
+        return key, buf, count, rounds + 1, stat_sum + jnp.sum(stat)
+
+    init = (
+        key,
+        jnp.zeros((n, dim), dtype),
+        jnp.asarray(0, jnp.int32),
+        jnp.asarray(0, jnp.int32),
+        jnp.asarray(0.0, dtype),
+    )
+    _, buf, count, rounds, stat_sum = jax.lax.while_loop(cond, body, init)
+    buf = eqx.error_if(
+        buf,
+        count < n,
+        f"rejection sampling of {what} accepted fewer than the requested points within "
+        f"{max_rounds} rounds: the region looks empty or of zero measure",
+    )
+    return buf, stat_sum / jnp.maximum(rounds, 1)
+
+
+def _tolerance(geometry) -> Array:
+    bounds = jax.lax.stop_gradient(geometry.bounds)
+    scale = jnp.max(jnp.abs(bounds))
+    return 256 * eps(bounds.dtype) * (1 + scale)
+
+
+def csg_boundary_quadrature(geometry, n: int, key: PRNGKeyArray):
+    """Uniform boundary sampling of a CSG tree from its primitives' boundaries.
+
+    Candidates are drawn on every leaf's boundary (`_boundary_pieces`), thinned so that each
+    leaf contributes in proportion to its boundary measure, and kept when they lie on the
+    boundary of the whole tree, i.e. where the tree's sharp min/max SDF is zero.  That single
+    test is the CSG set logic: a union keeps a leaf's points not strictly inside the other
+    operand, a difference keeps A's points outside B and B's points inside A.  Normals are the
+    tree's own outward normals (so a hole's normals point into the hole).  Weights are equal
+    and sum to the Monte-Carlo estimate sum_leaf measure_leaf * (surviving fraction).
+    """
+    from .._base import BoundarySample
+
+    m = max(n, MIN_PROPOSALS)
+    tol = _tolerance(geometry)
+    dtype = geometry.bounds.dtype
+
+    def propose(k):
+        k_pieces, k_thin = jax.random.split(k)
+        points, measures = jax.lax.stop_gradient(geometry._boundary_pieces(m, k_pieces))
+        on_boundary = jnp.abs(jax.vmap(geometry._sdf)(points)) <= tol
+        keep_prob = measures / jnp.max(measures)
+        accept = on_boundary & (jax.random.uniform(k_thin, measures.shape, dtype) < keep_prob)
+        return points, accept, jnp.where(on_boundary, measures, 0.0) / m
+
+    points, measure = rejection_fill(
+        key, n, points_per_round(geometry, m), geometry.dim, dtype, propose, "CSG boundary points"
+    )
+    points = jax.lax.stop_gradient(points)
+    normals = jax.vmap(geometry._normal)(points)
+    return BoundarySample(points, normals, jnp.full((n,), measure / n))
+
+
+def points_per_round(geometry, m: int) -> int:
+    """Number of candidates one call of `_boundary_pieces(m, key)` returns (static)."""
+    shapes = jax.eval_shape(lambda g: g._boundary_pieces(m, jax.random.PRNGKey(0)), geometry)
+    return shapes[1].shape[0]
+
+
+def bounding_box_interior(geometry, n: int, key: PRNGKeyArray) -> Float[Array, "n dim"]:
+    """Uniform interior sampling by rejection from the axis-aligned bounding box."""
+    return bounding_box_interior_with_measure(geometry, n, key)[0]
+
+
+def bounding_box_interior_with_measure(geometry, n: int, key: PRNGKeyArray):
+    """As `bounding_box_interior`, also returning the Monte-Carlo area/volume estimate."""
+    bounds = jax.lax.stop_gradient(geometry.bounds)
+    lo, hi = bounds[:, 0], bounds[:, 1]
+    box_measure = jnp.prod(hi - lo)
+    m = max(2 * n, MIN_PROPOSALS)
+
+    def propose(k):
+        points = jax.random.uniform(k, (m, geometry.dim), bounds.dtype, lo, hi)
+        inside = jax.vmap(geometry._sdf)(points) <= 0
+        return points, inside, inside * (box_measure / m)
+
+    return rejection_fill(key, n, m, geometry.dim, bounds.dtype, propose, "interior points")

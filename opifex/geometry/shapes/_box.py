@@ -1,0 +1,108 @@
+"""Axis-aligned boxes: `Rectangle` (2D) and `Box` (3D) share one implementation."""
+
+from __future__ import annotations
+
+import abc
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float, PRNGKeyArray
+
+from .._base import AbstractPrimitive
+from .._numerics import as_float_array, safe_norm, vmax
+from .._validation import check_shape, positive
+
+
+def box_sdf(q: Float[Array, " dim"]) -> Float[Array, ""]:
+    """Exact SDF of the centred box with half-sizes h, written in q = |x - c| - h.
+
+    Outside: distance to the nearest face, edge or corner, |max(q, 0)|; inside: the largest
+    (least negative) face gap max_i q_i.  (Quilez, "2D/3D distance functions", box.)
+    """
+    return safe_norm(jnp.maximum(q, 0.0)) + jnp.minimum(vmax(q), 0.0)
+
+
+class AbstractBox(AbstractPrimitive):
+    """Axis-aligned box `center +- half_size`."""
+
+    center: eqx.AbstractVar[Float[Array, " dim"]]
+
+    @property
+    @abc.abstractmethod
+    def half_size(self) -> Float[Array, " dim"]:
+        """Half edge lengths, shape `(dim,)`."""
+
+    @property
+    def dim(self) -> int:
+        return self.center.shape[-1]
+
+    @property
+    def bounds(self) -> Float[Array, "dim 2"]:
+        h = self.half_size
+        return jnp.stack([self.center - h, self.center + h], axis=-1)
+
+    @property
+    def measure(self) -> Float[Array, ""]:
+        return jnp.prod(2 * self.half_size)
+
+    def _face_measures(self) -> Float[Array, " dim"]:
+        full = 2 * self.half_size
+        # face normal to axis i has measure prod_{j != i} full_j
+        return jnp.stack([jnp.prod(jnp.delete(full, i)) for i in range(self.dim)])
+
+    @property
+    def boundary_measure(self) -> Float[Array, ""]:
+        return 2 * jnp.sum(self._face_measures())
+
+    def _sdf(self, x):
+        return box_sdf(jnp.abs(x - self.center) - self.half_size)
+
+    def _boundary_point(self, key: PRNGKeyArray):
+        dtype = self.center.dtype
+        k_face, k_pos = jax.random.split(key)
+        # face 2i is the -e_i face, 2i+1 the +e_i face; pick one in proportion to its measure
+        cum = jnp.cumsum(jnp.repeat(self._face_measures(), 2))
+        s = jax.random.uniform(k_face, (), dtype) * cum[-1]
+        face = jnp.minimum(jnp.searchsorted(cum, s, side="right"), 2 * self.dim - 1)
+        axis, sign = face // 2, jnp.where(face % 2 == 1, 1.0, -1.0).astype(dtype)
+        on_axis = jnp.arange(self.dim) == axis
+        u = jax.random.uniform(k_pos, (self.dim,), dtype, -1.0, 1.0)
+        local = jnp.where(on_axis, sign, u)
+        return self.center + local * self.half_size, jnp.where(on_axis, sign, 0.0).astype(dtype)
+
+    def _sample_interior(self, n: int, key: PRNGKeyArray):
+        u = jax.random.uniform(key, (n, self.dim), self.center.dtype, -1.0, 1.0)
+        return self.center + u * self.half_size
+
+
+class Rectangle(AbstractBox):
+    """Axis-aligned rectangle of `width` (x) and `height` (y) centred at `center`."""
+
+    center: Float[Array, "2"] = eqx.field(converter=as_float_array)
+    width: Float[Array, ""] = eqx.field(converter=positive("width"))
+    height: Float[Array, ""] = eqx.field(converter=positive("height"))
+
+    def __check_init__(self):
+        check_shape(self.center, (2,), "Rectangle center")
+        check_shape(self.width, (), "Rectangle width")
+        check_shape(self.height, (), "Rectangle height")
+
+    @property
+    def half_size(self) -> Float[Array, "2"]:
+        return 0.5 * jnp.stack([self.width, self.height]).astype(self.center.dtype)
+
+
+class Box(AbstractBox):
+    """Axis-aligned box with edge lengths `size` (shape `(3,)`) centred at `center`."""
+
+    center: Float[Array, "3"] = eqx.field(converter=as_float_array)
+    size: Float[Array, "3"] = eqx.field(converter=positive("size"))
+
+    def __check_init__(self):
+        check_shape(self.center, (3,), "Box center")
+        check_shape(self.size, (3,), "Box size")
+
+    @property
+    def half_size(self) -> Float[Array, "3"]:
+        return 0.5 * self.size

@@ -1,0 +1,44 @@
+"""Suite-wide settings: float64, strict rank promotion, one tolerance table, tree helpers."""
+
+from __future__ import annotations
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_numpy_rank_promotion", "raise")
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+# (rtol, atol) keyed by dtype: what a correct kernel reaches after O(10) roundings.
+TOLERANCES = {
+    jnp.dtype("float64"): (1e-10, 1e-12),
+    jnp.dtype("float32"): (1e-5, 1e-6),
+}
+
+
+def tol(dtype=jnp.float64) -> dict:
+    rtol, atol = TOLERANCES[jnp.dtype(dtype)]
+    return {"rtol": rtol, "atol": atol}
+
+
+def tree_allclose(a, b, rtol: float | None = None, atol: float | None = None) -> bool:
+    """Whether two pytrees have the same structure and allclose array leaves."""
+    la, ta = jax.tree_util.tree_flatten(a)
+    lb, tb = jax.tree_util.tree_flatten(b)
+    if ta != tb:
+        return False
+    for x, y in zip(la, lb, strict=True):
+        x, y = np.asarray(x), np.asarray(y)
+        if x.shape != y.shape:
+            return False
+        t = tol(x.dtype if x.dtype in (np.float32, np.float64) else np.float64)
+        if not np.allclose(x, y, rtol=rtol or t["rtol"], atol=atol or t["atol"]):
+            return False
+    return True
+
+
+@pytest.fixture
+def key():
+    return jax.random.PRNGKey(0)
