@@ -13,6 +13,7 @@ Sign convention: negative inside, zero on the boundary, positive outside, and
 from __future__ import annotations
 
 import abc
+import functools
 from typing import NamedTuple
 
 import equinox as eqx
@@ -48,24 +49,27 @@ def _check_n_points(n_points) -> int:
     return n_points
 
 
-@eqx.filter_jit
+# Plain `jax.jit` (not `eqx.filter_jit`): every leaf of a geometry is an array (converters
+# guarantee it), and jax.jit's C++ dispatch costs ~10 us per call where filter_jit's Python
+# partitioning costs ~100-200 us, which was as much as evaluating 10^6 points.
+@jax.jit
 def _distance(geometry: AbstractGeometry, x: Array) -> Array:
     flat = x.reshape(-1, geometry.dim)
     return jax.vmap(geometry._sdf)(flat).reshape(x.shape[:-1])
 
 
-@eqx.filter_jit
+@jax.jit
 def _normal(geometry: AbstractGeometry, x: Array) -> Array:
     flat = x.reshape(-1, geometry.dim)
     return jax.vmap(geometry._normal)(flat).reshape(x.shape)
 
 
-@eqx.filter_jit
+@functools.partial(jax.jit, static_argnums=1)
 def _quadrature(geometry: AbstractGeometry, n_points: int, key: PRNGKeyArray) -> BoundarySample:
     return geometry._boundary_quadrature(n_points, key)
 
 
-@eqx.filter_jit
+@functools.partial(jax.jit, static_argnums=1)
 def _interior(geometry: AbstractGeometry, n_points: int, key: PRNGKeyArray) -> Array:
     return geometry._sample_interior(n_points, key)
 

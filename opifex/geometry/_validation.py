@@ -26,7 +26,9 @@ def is_traced(x) -> bool:
 def check_shape(value: Array, expected: tuple, name: str) -> None:
     """Raise `ValueError` unless `value.shape == expected` (None matches any size)."""
     shape = jnp.shape(value)
-    ok = len(shape) == len(expected) and all(e is None or s == e for s, e in zip(shape, expected, strict=True))
+    ok = len(shape) == len(expected) and all(
+        e is None or s == e for s, e in zip(shape, expected, strict=True)
+    )
     if not ok:
         want = "(" + ", ".join("n" if e is None else str(e) for e in expected)
         want += ",)" if len(expected) == 1 else ")"

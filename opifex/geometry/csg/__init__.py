@@ -1,15 +1,28 @@
 """Constructive solid geometry: sharp and smooth booleans, rigid motions, scaling."""
 
-from ._boolean import AbstractCSG as AbstractCSG
-from ._boolean import Difference as Difference
-from ._boolean import Intersection as Intersection
-from ._boolean import Union as Union
-from ._boolean import difference as difference
-from ._boolean import intersection as intersection
-from ._boolean import union as union
-from ._posed import Posed as Posed
-from ._posed import Scaled as Scaled
-from ._posed import posed as posed
-from ._posed import rotate as rotate
-from ._posed import scaled as scaled
-from ._posed import translate as translate
+from ._boolean import (
+    AbstractCSG as AbstractCSG,
+    Difference as Difference,
+    Intersection as Intersection,
+    Union as Union,
+    difference as difference,
+    intersection as intersection,
+    union as union,
+)
+from ._posed import (
+    Posed as Posed,
+    Scaled as Scaled,
+    posed as posed,
+    rotate as rotate,
+    scaled as scaled,
+    translate as translate,
+)
+from ._smooth import (
+    SmoothDifference as SmoothDifference,
+    SmoothIntersection as SmoothIntersection,
+    SmoothUnion as SmoothUnion,
+    smooth_difference as smooth_difference,
+    smooth_intersection as smooth_intersection,
+    smooth_min as smooth_min,
+    smooth_union as smooth_union,
+)

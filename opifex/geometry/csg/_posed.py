@@ -64,13 +64,15 @@ class Posed(AbstractGeometry):
         return sum(self.rotation[j] * y[j] for j in range(self.dim))
 
     def _to_world(self, p):
-        return p @ self.rotation.T + self.translation
+        if p.ndim == 1:
+            return self.rotation @ p + self.translation
+        return p @ self.rotation.T + self.translation[None, :]
 
     @property
     def bounds(self) -> Float[Array, "dim 2"]:
         b = self.shape.bounds
         bits = jnp.asarray(list(itertools.product((0, 1), repeat=self.dim)), b.dtype)
-        corners = self._to_world(b[:, 0] + bits * (b[:, 1] - b[:, 0]))
+        corners = self._to_world(b[None, :, 0] + bits * (b[None, :, 1] - b[None, :, 0]))
         return jnp.stack([corners.min(0), corners.max(0)], -1)
 
     def _sdf(self, x):

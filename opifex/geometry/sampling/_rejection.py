@@ -2,9 +2,11 @@
 
 `rejection_fill` runs rounds of `m` proposals inside `lax.while_loop` until `n` have been
 accepted, so the output is always exactly `n` accepted samples (never padded with points that
-failed the test).  Each round's proposals are shuffled before they are written, so truncating
-the last round keeps a uniformly random subset and the result is an exact draw from the
-proposal distribution conditioned on acceptance.  If the acceptance rate is so low that
+failed the test).  Proposals must be independent and identically distributed across their
+positions; then keeping the first accepted ones of the last round is unbiased and the result
+is an exact draw from the proposal distribution conditioned on acceptance.  (An earlier
+version shuffled each round instead; `jax.random.permutation` is a sort and cost 90% of the
+sampling time on CPU.)  If the acceptance rate is so low that
 `max_rounds` rounds do not fill the buffer, an `EqxRuntimeError` names the shortfall.
 
 The samplers here are not reverse-differentiable in the geometry's parameters (their points
@@ -49,10 +51,8 @@ def rejection_fill(
 
     def body(state):
         key, buf, count, rounds, stat_sum = state
-        key, k_prop, k_perm = jax.random.split(key, 3)
+        key, k_prop = jax.random.split(key)
         points, accept, stat = propose(k_prop)
-        perm = jax.random.permutation(k_perm, m)
-        points, accept = points[perm], accept[perm]
         accepted = accept.astype(jnp.int32)
         slot = count + jnp.cumsum(accepted) - 1
         slot = jnp.where(accept & (slot < n), slot, n)  # n is out of range: dropped
@@ -86,13 +86,14 @@ def _tolerance(geometry) -> Array:
 def csg_boundary_quadrature(geometry, n: int, key: PRNGKeyArray):
     """Uniform boundary sampling of a CSG tree from its primitives' boundaries.
 
-    Candidates are drawn on every leaf's boundary (`_boundary_pieces`), thinned so that each
-    leaf contributes in proportion to its boundary measure, and kept when they lie on the
-    boundary of the whole tree, i.e. where the tree's sharp min/max SDF is zero.  That single
-    test is the CSG set logic: a union keeps a leaf's points not strictly inside the other
-    operand, a difference keeps A's points outside B and B's points inside A.  Normals are the
-    tree's own outward normals (so a hole's normals point into the hole).  Weights are equal
-    and sum to the Monte-Carlo estimate sum_leaf measure_leaf * (surviving fraction).
+    Each proposal picks a leaf with probability proportional to its boundary measure and a
+    uniform point on that leaf's boundary (so proposals are uniform on the union of all leaf
+    boundaries), and is kept when it lies on the boundary of the whole tree, i.e. where the
+    tree's sharp min/max SDF is zero.  That single test is the CSG set logic: a union keeps a
+    leaf's points not strictly inside the other operand, a difference keeps A's points outside
+    B and B's points inside A.  Normals are the tree's own outward normals (so a hole's normals
+    point into the hole).  Weights are equal and sum to the Monte-Carlo estimate
+    (total leaf measure) x (surviving fraction).
     """
     from .._base import BoundarySample
 
@@ -101,25 +102,18 @@ def csg_boundary_quadrature(geometry, n: int, key: PRNGKeyArray):
     dtype = geometry.bounds.dtype
 
     def propose(k):
-        k_pieces, k_thin = jax.random.split(k)
+        k_pieces, k_leaf = jax.random.split(k)
         points, measures = jax.lax.stop_gradient(geometry._boundary_pieces(m, k_pieces))
+        leaf_measure = measures.reshape(-1, m)[:, 0]
+        leaf = jax.random.categorical(k_leaf, jnp.log(leaf_measure), shape=(m,))
+        points = points[leaf * m + jnp.arange(m)]
         on_boundary = jnp.abs(jax.vmap(geometry._sdf)(points)) <= tol
-        keep_prob = measures / jnp.max(measures)
-        accept = on_boundary & (jax.random.uniform(k_thin, measures.shape, dtype) < keep_prob)
-        return points, accept, jnp.where(on_boundary, measures, 0.0) / m
+        return points, on_boundary, on_boundary * (jnp.sum(leaf_measure) / m)
 
-    points, measure = rejection_fill(
-        key, n, points_per_round(geometry, m), geometry.dim, dtype, propose, "CSG boundary points"
-    )
+    points, measure = rejection_fill(key, n, m, geometry.dim, dtype, propose, "CSG boundary points")
     points = jax.lax.stop_gradient(points)
     normals = jax.vmap(geometry._normal)(points)
     return BoundarySample(points, normals, jnp.full((n,), measure / n))
-
-
-def points_per_round(geometry, m: int) -> int:
-    """Number of candidates one call of `_boundary_pieces(m, key)` returns (static)."""
-    shapes = jax.eval_shape(lambda g: g._boundary_pieces(m, jax.random.PRNGKey(0)), geometry)
-    return shapes[1].shape[0]
 
 
 def bounding_box_interior(geometry, n: int, key: PRNGKeyArray) -> Float[Array, "n dim"]:
@@ -135,8 +129,51 @@ def bounding_box_interior_with_measure(geometry, n: int, key: PRNGKeyArray):
     m = max(2 * n, MIN_PROPOSALS)
 
     def propose(k):
-        points = jax.random.uniform(k, (m, geometry.dim), bounds.dtype, lo, hi)
+        points = jax.random.uniform(k, (m, geometry.dim), bounds.dtype, lo[None, :], hi[None, :])
         inside = jax.vmap(geometry._sdf)(points) <= 0
         return points, inside, inside * (box_measure / m)
 
     return rejection_fill(key, n, m, geometry.dim, bounds.dtype, propose, "interior points")
+
+
+def band_boundary_quadrature(geometry, n: int, key: PRNGKeyArray, rel_width: float = 1e-3):
+    """Uniform boundary sampling of any SDF by the coarea formula (for smooth blends).
+
+    Points uniform in the bounding box are kept in the band |d| < w (w = rel_width times the
+    box diagonal), thinned with probability |grad d| (a band of SDF width 2w is 2w/|grad d|
+    thick, so without thinning regions where |grad d| < 1 would be over-sampled), and
+    projected onto d = 0 by three Newton steps x <- x - d grad d / |grad d|^2.  The result is
+    uniform up to O((curvature * w)^2); the weights sum to the coarea estimate
+    V_box * mean(|grad d| 1[|d| < w]) / (2 w).
+    """
+    from .._base import BoundarySample
+
+    bounds = jax.lax.stop_gradient(geometry.bounds)
+    lo, hi = bounds[:, 0], bounds[:, 1]
+    width = rel_width * jnp.sqrt(jnp.sum((hi - lo) ** 2))
+    lo, hi = lo - width, hi + width
+    box_measure = jnp.prod(hi - lo)
+    m = max(8 * n, 4 * MIN_PROPOSALS)
+    value_and_grad = jax.vmap(jax.value_and_grad(geometry._sdf))
+
+    def propose(k):
+        k_pos, k_thin = jax.random.split(k)
+        points = jax.random.uniform(
+            k_pos, (m, geometry.dim), bounds.dtype, lo[None, :], hi[None, :]
+        )
+        d, g = value_and_grad(points)
+        gnorm = jnp.minimum(jnp.sqrt(jnp.sum(g * g, -1)), 1.0)
+        band = jnp.abs(d) < width
+        accept = band & (jax.random.uniform(k_thin, (m,), bounds.dtype) < gnorm)
+        for _ in range(3):
+            d, g = value_and_grad(points)
+            g2 = jnp.maximum(jnp.sum(g * g, -1, keepdims=True), eps(bounds.dtype))
+            points = points - d[:, None] * g / g2
+        return points, accept, jnp.where(band, gnorm, 0.0) * box_measure / (2 * width * m)
+
+    points, measure = rejection_fill(
+        key, n, m, geometry.dim, bounds.dtype, propose, "boundary points (band sampler)"
+    )
+    points = jax.lax.stop_gradient(points)
+    normals = jax.vmap(geometry._normal)(points)
+    return BoundarySample(points, normals, jnp.full((n,), measure / n))

@@ -115,11 +115,8 @@ class Cylinder(AbstractPrimitive):
         v, w, z = jax.random.uniform(key, (3, n, 1), dtype)
         phi = 2 * jnp.pi * w
         rho = self.radius * jnp.sqrt(v)
-        return (
-            self.center
-            + (z - 0.5) * self.height * u
-            + rho * (jnp.cos(phi) * e1 + jnp.sin(phi) * e2)
-        )
+        radial = jnp.cos(phi) * e1[None, :] + jnp.sin(phi) * e2[None, :]
+        return self.center[None, :] + (z - 0.5) * self.height * u[None, :] + rho * radial
 
 
 class Torus(AbstractPrimitive):

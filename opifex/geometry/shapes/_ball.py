@@ -54,7 +54,7 @@ class AbstractBall(AbstractPrimitive):
         dirs = safe_normalize(jax.random.normal(k_dir, (n, self.dim), self.center.dtype))
         # radius density proportional to rho^(d-1): inverse CDF u^(1/d)
         rho = jax.random.uniform(k_rad, (n, 1), self.center.dtype) ** (1.0 / self.dim)
-        return self.center + self.radius * rho * dirs
+        return self.center[None, :] + self.radius * rho * dirs
 
 
 class Circle(AbstractBall):

@@ -73,7 +73,7 @@ class AbstractBox(AbstractPrimitive):
 
     def _sample_interior(self, n: int, key: PRNGKeyArray):
         u = jax.random.uniform(key, (n, self.dim), self.center.dtype, -1.0, 1.0)
-        return self.center + u * self.half_size
+        return self.center[None, :] + u * self.half_size[None, :]
 
 
 class Rectangle(AbstractBox):

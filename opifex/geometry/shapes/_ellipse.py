@@ -109,4 +109,4 @@ class Ellipse(AbstractPrimitive):
         rho = jnp.sqrt(jax.random.uniform(k_r, (n, 1), self.center.dtype))
         t = jax.random.uniform(k_t, (n,), self.center.dtype, 0.0, 2 * jnp.pi)
         disk = rho * jnp.stack([jnp.cos(t), jnp.sin(t)], -1)
-        return self.center + disk * self.semi_axes
+        return self.center[None, :] + disk * self.semi_axes[None, :]

@@ -101,7 +101,7 @@ class Polygon(AbstractPrimitive):
 
     def _sdf(self, x):
         v, e = self._edges()
-        w = x - v
+        w = x[None, :] - v
         t_raw = safe_div(vsum(w * e), vsum(e * e))
         t = jnp.clip(t_raw, 0.0, 1.0)
         dists = safe_norm(w - e * t[:, None])

@@ -1,0 +1,135 @@
+"""Smooth CSG: booleans blended over an explicit radius `k` (k = 0 is the sharp operation).
+
+The blend is Quilez's quadratic polynomial smooth minimum ("smooth minimum", 2013):
+with h = clip(1/2 + (b - a) / (2k), 0, 1),  smin(a, b) = mix(b, a, h) - k h (1 - h).
+Its gradient is the convex combination h grad a + (1 - h) grad b, so the result is
+1-Lipschitz (a valid distance bound) whenever the operands are; it equals the sharp min where
+|a - b| >= k and is below it by at most k / 4.  Smooth results are bounds, not exact
+distances, and their boundary sampling uses the coarea band sampler.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float, PRNGKeyArray
+
+from .._base import AbstractGeometry
+from .._validation import check_shape, non_negative
+from ..sampling import band_boundary_quadrature, bounding_box_interior
+from ._boolean import _check_operands
+
+
+def smooth_min(a: Array, b: Array, k: Array) -> Array:
+    """Quadratic smooth minimum with blend radius `k >= 0` (k = 0: `minimum`)."""
+    blended = k > 0
+    safe_k = jnp.where(blended, k, 1.0)
+    h = jnp.clip(0.5 + 0.5 * (b - a) / safe_k, 0.0, 1.0)
+    smooth = b + h * (a - b) - safe_k * h * (1.0 - h)
+    return jnp.where(blended, smooth, jnp.minimum(a, b))
+
+
+class AbstractSmoothCSG(AbstractGeometry):
+    """A binary smooth CSG node with blend radius `k`."""
+
+    a: eqx.AbstractVar[AbstractGeometry]
+    b: eqx.AbstractVar[AbstractGeometry]
+    k: eqx.AbstractVar[Float[Array, ""]]
+
+    @property
+    def dim(self) -> int:
+        return self.a.dim
+
+    def _boundary_pieces(self, m: int, key: PRNGKeyArray):
+        raise NotImplementedError(
+            "a smooth CSG node cannot be an operand of a sharp CSG node's leaf sampler; "
+            "its boundary is not made of primitive boundaries"
+        )
+
+    def _boundary_quadrature(self, n: int, key: PRNGKeyArray):
+        return band_boundary_quadrature(self, n, key)
+
+    def _sample_interior(self, n: int, key: PRNGKeyArray):
+        return bounding_box_interior(self, n, key)
+
+
+def _k_converter(x):
+    return non_negative("k")(x)
+
+
+class SmoothUnion(AbstractSmoothCSG):
+    """A ∪ B blended over radius k: SDF smin(a, b) (a 1-Lipschitz bound)."""
+
+    a: AbstractGeometry
+    b: AbstractGeometry
+    k: Float[Array, ""] = eqx.field(converter=_k_converter)
+
+    def __check_init__(self):
+        _check_operands(self.a, self.b, "smooth_union")
+        check_shape(self.k, (), "smooth_union k")
+
+    @property
+    def bounds(self) -> Float[Array, "dim 2"]:
+        ba, bb = self.a.bounds, self.b.bounds
+        grow = self.k / 4  # smin is at most k/4 below min
+        lo = jnp.minimum(ba[:, 0], bb[:, 0]) - grow
+        hi = jnp.maximum(ba[:, 1], bb[:, 1]) + grow
+        return jnp.stack([lo, hi], -1)
+
+    def _sdf(self, x):
+        return smooth_min(self.a._sdf(x), self.b._sdf(x), self.k)
+
+
+class SmoothIntersection(AbstractSmoothCSG):
+    """A ∩ B blended over radius k: SDF -smin(-a, -b)."""
+
+    a: AbstractGeometry
+    b: AbstractGeometry
+    k: Float[Array, ""] = eqx.field(converter=_k_converter)
+
+    def __check_init__(self):
+        _check_operands(self.a, self.b, "smooth_intersection")
+        check_shape(self.k, (), "smooth_intersection k")
+
+    @property
+    def bounds(self) -> Float[Array, "dim 2"]:
+        ba, bb = self.a.bounds, self.b.bounds
+        lo = jnp.maximum(ba[:, 0], bb[:, 0])
+        return jnp.stack([lo, jnp.maximum(jnp.minimum(ba[:, 1], bb[:, 1]), lo)], -1)
+
+    def _sdf(self, x):
+        return -smooth_min(-self.a._sdf(x), -self.b._sdf(x), self.k)
+
+
+class SmoothDifference(AbstractSmoothCSG):
+    """A - B blended over radius k: SDF -smin(-a, b)."""
+
+    a: AbstractGeometry
+    b: AbstractGeometry
+    k: Float[Array, ""] = eqx.field(converter=_k_converter)
+
+    def __check_init__(self):
+        _check_operands(self.a, self.b, "smooth_difference")
+        check_shape(self.k, (), "smooth_difference k")
+
+    @property
+    def bounds(self) -> Float[Array, "dim 2"]:
+        return self.a.bounds
+
+    def _sdf(self, x):
+        return -smooth_min(-self.a._sdf(x), self.b._sdf(x), self.k)
+
+
+def smooth_union(a: AbstractGeometry, b: AbstractGeometry, k) -> SmoothUnion:
+    """Union blended over radius `k >= 0`."""
+    return SmoothUnion(a, b, k)
+
+
+def smooth_intersection(a: AbstractGeometry, b: AbstractGeometry, k) -> SmoothIntersection:
+    """Intersection blended over radius `k >= 0`."""
+    return SmoothIntersection(a, b, k)
+
+
+def smooth_difference(a: AbstractGeometry, b: AbstractGeometry, k) -> SmoothDifference:
+    """`a` minus `b` blended over radius `k >= 0`."""
+    return SmoothDifference(a, b, k)
