@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
+import _truth as truth
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import _truth as truth
 from opifex.geometry import (
+    Box,
     Circle,
     Rectangle,
     Sphere,
-    Box,
     difference,
     intersection,
     smooth_difference,
@@ -74,16 +74,18 @@ def test_nested_trees_of_the_guide():
     # inside points: exact distances from closed forms
     np.testing.assert_allclose(slotted.distance(x[:1]), [-0.6], atol=1e-12)
     assert list(np.asarray(slotted.contains(x))) == [True, False, True, False, True]
-    np.testing.assert_allclose(slotted.distance(x[4]), -min(2 - np.sqrt(2), np.sqrt(2) - 0.8, 0.8),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        slotted.distance(x[4]), -min(2 - np.sqrt(2), np.sqrt(2) - 0.8, 0.8), atol=1e-12
+    )
 
     base = Rectangle(jnp.zeros(2), 2.0, 2.0)
     plate = base
     for cx, cy in [(0.8, 0.8), (-0.8, 0.8), (0.8, -0.8), (-0.8, -0.8)]:
         plate = plate - Circle(jnp.array([cx, cy]), 0.2)
     np.testing.assert_allclose(plate.distance(jnp.array([0.8, 0.8])), 0.2, atol=1e-12)
-    np.testing.assert_allclose(plate.distance(jnp.array([0.0, 0.0])), -(np.hypot(0.8, 0.8) - 0.2),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        plate.distance(jnp.array([0.0, 0.0])), -(np.hypot(0.8, 0.8) - 0.2), atol=1e-12
+    )
 
 
 def test_operators_and_folding():
@@ -93,7 +95,9 @@ def test_operators_and_folding():
     np.testing.assert_allclose((a | b | c).distance(x), union(a, b, c).distance(x))
     np.testing.assert_allclose((a & b).distance(x), intersection(a, b).distance(x))
     np.testing.assert_allclose((a - b - c).distance(x), difference(a, b, c).distance(x))
-    np.testing.assert_allclose(difference(a, b, c).distance(x), difference(a, union(b, c)).distance(x))
+    np.testing.assert_allclose(
+        difference(a, b, c).distance(x), difference(a, union(b, c)).distance(x)
+    )
 
 
 def test_3d_csg_contains_is_set_logic():
@@ -109,8 +113,11 @@ def test_3d_csg_contains_is_set_logic():
 def test_smooth_variants_are_lipschitz_bounds(k):
     a, b, *_ = _operands()
     x = jnp.asarray(np.random.default_rng(3).uniform(-2.5, 2.5, (2000, 2)))
-    for smooth, sharp in [(smooth_union, union), (smooth_intersection, intersection),
-                          (smooth_difference, difference)]:
+    for smooth, sharp in [
+        (smooth_union, union),
+        (smooth_intersection, intersection),
+        (smooth_difference, difference),
+    ]:
         g, h = smooth(a, b, k), sharp(a, b)
         ds, dh = g.distance(x), h.distance(x)
         grads = jax.vmap(jax.grad(g.distance))(x)

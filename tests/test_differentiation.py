@@ -43,19 +43,24 @@ SHAPES = {
         Rectangle(jnp.zeros(2), 0.4, 3.0),
     ),
     "posed_scaled_box": lambda: scaled(
-        posed(Box(jnp.zeros(3), jnp.array([1.0, 0.5, 0.8])), jnp.array([0.2, -0.4, 0.7]),
-              jnp.array([0.5, 0.0, -0.3])),
+        posed(
+            Box(jnp.zeros(3), jnp.array([1.0, 0.5, 0.8])),
+            jnp.array([0.2, -0.4, 0.7]),
+            jnp.array([0.5, 0.0, -0.3]),
+        ),
         1.3,
     ),
-    "smooth_union": lambda: smooth_union(Circle(jnp.zeros(2), 1.0),
-                                         Circle(jnp.array([1.2, 0.0]), 0.7), 0.3),
+    "smooth_union": lambda: smooth_union(
+        Circle(jnp.zeros(2), 1.0), Circle(jnp.array([1.2, 0.0]), 0.7), 0.3
+    ),
 }
 
 
 def _points(shape, n=64, seed=0):
     b = np.asarray(shape.bounds)
-    return jnp.asarray(np.random.default_rng(seed).uniform(b[:, 0] - 0.5, b[:, 1] + 0.5,
-                                                           size=(n, len(b))))
+    return jnp.asarray(
+        np.random.default_rng(seed).uniform(b[:, 0] - 0.5, b[:, 1] + 0.5, size=(n, len(b)))
+    )
 
 
 @pytest.fixture(params=list(SHAPES), scope="module")
@@ -74,8 +79,9 @@ def test_eager_jit_vmap_agree(shape):
     np.testing.assert_allclose(looped, eager[:5], rtol=1e-14, atol=1e-14)
     grid = x.reshape(8, 8, -1)
     np.testing.assert_allclose(shape.distance(grid), eager.reshape(8, 8), rtol=1e-14)
-    np.testing.assert_allclose(shape.compute_normal(grid).reshape(64, -1),
-                               shape.compute_normal(x), rtol=1e-14)
+    np.testing.assert_allclose(
+        shape.compute_normal(grid).reshape(64, -1), shape.compute_normal(x), rtol=1e-14
+    )
 
 
 def test_jacfwd_jacrev_and_finite_differences_in_points(shape):
@@ -106,7 +112,7 @@ def test_gradient_reaches_every_parameter_and_matches_fd(shape):
         for j in range(flat.size):
             h = 1e-6
 
-            def at(delta, i=i, j=j):
+            def at(delta, i=i, j=j, flat=flat, leaf=leaf):
                 new = list(leaves)
                 arr = flat.copy()
                 arr[j] += delta

@@ -185,7 +185,7 @@ def test_ellipse_closed_form_distances():
     e = Ellipse(jnp.zeros(2), jnp.array([3.0, 1.0]))
     x = jnp.array([[0.0, 0.0], [5.0, 0.0], [0.0, 3.0], [-4.0, 0.0], [0.0, -0.25]])
     np.testing.assert_allclose(e.distance(x), [-1.0, 2.0, 2.0, 1.0, -0.75], atol=1e-12)
-    # inside on the major axis the nearest point is off-axis (evolute): d^2 = b^2 (1 - x^2/(a^2-b^2))
+    # inside on the major axis the nearest point is off-axis: d² = b² (1 - x²/(a² - b²))
     x0 = 1.0
     expected = -math.sqrt(1.0 * (1 - x0**2 / (9.0 - 1.0)))
     np.testing.assert_allclose(e.distance(jnp.array([x0, 0.0])), expected, atol=1e-12)

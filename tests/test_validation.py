@@ -45,13 +45,17 @@ from opifex.geometry import (
         (lambda: Torus(jnp.zeros(3), 0.5, 1.0), "major_radius must exceed minor_radius"),
         (lambda: Capsule(jnp.zeros(3), jnp.zeros(2), 1.0), r"Capsule end must have shape"),
         (lambda: posed(Circle(jnp.zeros(2), 1.0), jnp.ones((2, 2))), "proper rotation"),
-        (lambda: posed(Circle(jnp.zeros(2), 1.0), jnp.diag(jnp.array([1.0, -1.0]))),
-         "proper rotation"),
+        (
+            lambda: posed(Circle(jnp.zeros(2), 1.0), jnp.diag(jnp.array([1.0, -1.0]))),
+            "proper rotation",
+        ),
         (lambda: scaled(Circle(jnp.zeros(2), 1.0), -2.0), "factor must be positive"),
         (lambda: union(Circle(jnp.zeros(2), 1.0), Sphere(jnp.zeros(3), 1.0)), "same dimension"),
         (lambda: union(Circle(jnp.zeros(2), 1.0), "disk"), "must be an opifex geometry"),
-        (lambda: smooth_union(Circle(jnp.zeros(2), 1.0), Circle(jnp.ones(2), 1.0), -0.1),
-         "k must be non-negative"),
+        (
+            lambda: smooth_union(Circle(jnp.zeros(2), 1.0), Circle(jnp.ones(2), 1.0), -0.1),
+            "k must be non-negative",
+        ),
     ],
 )
 def test_bad_construction_raises_value_error(build, match):

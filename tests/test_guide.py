@@ -1,0 +1,74 @@
+"""The geometry guide's shape and CSG blocks run unmodified and print the right numbers.
+
+The guide lives in the shared specification beside the repository (`../shared/spec`); the test
+skips cleanly where that folder is absent (e.g. an installed wheel without the checkout).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import pathlib
+import re
+
+import pytest
+
+GUIDE = pathlib.Path(__file__).resolve().parents[2] / "shared" / "spec" / "geometry-guide.md"
+SHAPE_SECTIONS = [
+    "2D Basic Shapes",
+    "Point Containment and Distance Functions",
+    "Boundary Sampling and Normal Computation",
+    "Basic CSG Operations",
+    "Advanced CSG Compositions",
+    "Smooth CSG with SDF Operations",
+]
+
+
+def _blocks(text: str) -> dict[str, str]:
+    out, heading = {}, None
+    for part in re.split(r"(^```python\n.*?^```$)", text, flags=re.M | re.S):
+        if part.startswith("```python"):
+            out.setdefault(heading, part[len("```python\n") : -3])
+        else:
+            heads = re.findall(r"^#{2,3} (.+)$", part, flags=re.M)
+            heading = heads[-1] if heads else heading
+    return out
+
+
+@pytest.mark.skipif(not GUIDE.exists(), reason="shared guide not present beside the checkout")
+def test_guide_shape_blocks_print_correct_values():
+    blocks = _blocks(GUIDE.read_text())
+    namespace: dict = {"__name__": "__main__"}
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        for name in SHAPE_SECTIONS:
+            exec(compile(blocks[name], f"<guide: {name}>", "exec"), namespace)
+        # the caching block only needs slotted_annulus from the advanced CSG block
+        exec(
+            compile(blocks["Geometry Caching and Precomputation"], "<guide: caching>", "exec"),
+            namespace,
+        )
+    text = out.getvalue()
+    assert "Rectangle area: 3.0000" in text
+    assert "Circle area: 2.0106" in text
+    # (0,0): inside the rectangle by 0.75; circle centre (1, .5) r .8: sqrt(1.25) - .8
+    assert "Rectangle: contains=True, distance=-0.750" in text
+    assert "Circle: contains=False, distance=0.318" in text
+    # (1, .5) lies on the rectangle's edge x = 1: inside, distance 0
+    assert "Rectangle: contains=True, distance=0.000" in text
+    assert "Circle: contains=True, distance=-0.800" in text
+    # (2, 2): hypot(1, 1.25) = 1.6008 and hypot(1, 1.5) - .8 = 1.0028
+    assert "Rectangle: contains=False, distance=1.601" in text
+    assert "Circle: contains=False, distance=1.003" in text
+    assert "Sampled 50 rectangle boundary points" in text
+    assert "Union: True" in text and "Intersection: True" in text and "Difference: False" in text
+    # union of the 2x2 square (depth .5 at (.5, 0)) and the circle (depth .1): min = -0.5
+    assert "Union distance at [0.5 0. ]: -0.5000" in text
+    ns = namespace
+    assert (
+        abs(
+            float(ns["cached_geometry"].distance(ns["test_point"]))
+            - float(ns["slotted_annulus"].distance(ns["test_point"]))
+        )
+        == 0
+    )
