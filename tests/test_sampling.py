@@ -212,3 +212,16 @@ def test_empty_region_raises_instead_of_padding():
     empty = intersection(a, b)
     with pytest.raises(Exception, match="rejection sampling"):
         jax.block_until_ready(empty.sample_interior(10, KEY))
+
+
+def test_sharp_node_over_smooth_blend_uses_band_sampler():
+    blend = smooth_union(
+        Circle(jnp.array([-0.5, 0.0]), 1.0), Circle(jnp.array([0.5, 0.0]), 1.0), 0.3
+    )
+    g = difference(blend, Circle(jnp.zeros(2), 0.3))
+    q = g.boundary_quadrature(4000, KEY)
+    np.testing.assert_allclose(g.distance(q.points), 0.0, atol=1e-10)
+    on_hole = np.abs(np.linalg.norm(np.asarray(q.points), axis=1) - 0.3) < 1e-6
+    hole = 2 * math.pi * 0.3
+    share = hole / float(q.weights.sum())
+    assert _share_ok(on_hole.sum(), 4000, share, sigmas=6)

@@ -111,6 +111,12 @@ class AbstractGeometry(eqx.Module):
         """Candidates for CSG boundary sampling: `m` uniform points on the boundary of every
         primitive leaf below this node, each tagged with the measure of its leaf."""
 
+    @property
+    @abc.abstractmethod
+    def _piecewise_boundary(self) -> bool:
+        """Static: whether the boundary is made of primitive boundaries (sharp CSG of
+        primitives, possibly posed/scaled), so `_boundary_pieces` can supply candidates."""
+
     # ---------------------------------------------------------------- kernels built on _sdf
     def _normal(self, x: Float[Array, " dim"]) -> Float[Array, " dim"]:
         """Outward unit normal at one point: the normalised gradient of the SDF."""
@@ -190,6 +196,10 @@ class AbstractPrimitive(AbstractGeometry):
         self, key: PRNGKeyArray
     ) -> tuple[Float[Array, " dim"], Float[Array, " dim"]]:
         """One boundary point, uniform in boundary measure, and its outward unit normal."""
+
+    @property
+    def _piecewise_boundary(self) -> bool:
+        return True
 
     def _boundary_quadrature(self, n: int, key: PRNGKeyArray) -> BoundarySample:
         points, normals = jax.vmap(self._boundary_point)(jax.random.split(key, n))

@@ -21,7 +21,11 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from .._base import AbstractGeometry
-from ..sampling import bounding_box_interior, csg_boundary_quadrature
+from ..sampling import (
+    band_boundary_quadrature,
+    bounding_box_interior,
+    csg_boundary_quadrature,
+)
 
 
 def _check_operands(a, b, op: str) -> None:
@@ -34,6 +38,18 @@ def _check_operands(a, b, op: str) -> None:
         raise ValueError(f"{op}: operands must have the same dimension, got {a.dim}D and {b.dim}D")
 
 
+def hull_bounds(ba: Array, bb: Array, grow: Array | float = 0.0) -> Array:
+    """Smallest box containing both boxes, padded by `grow`."""
+    lo = jnp.minimum(ba[:, 0], bb[:, 0]) - grow
+    return jnp.stack([lo, jnp.maximum(ba[:, 1], bb[:, 1]) + grow], -1)
+
+
+def overlap_bounds(ba: Array, bb: Array) -> Array:
+    """Intersection of two boxes (a flat box where they do not overlap)."""
+    lo = jnp.maximum(ba[:, 0], bb[:, 0])
+    return jnp.stack([lo, jnp.maximum(jnp.minimum(ba[:, 1], bb[:, 1]), lo)], -1)
+
+
 class AbstractCSG(AbstractGeometry):
     """A binary CSG node over operands `a` and `b`."""
 
@@ -44,6 +60,10 @@ class AbstractCSG(AbstractGeometry):
     def dim(self) -> int:
         return self.a.dim
 
+    @property
+    def _piecewise_boundary(self) -> bool:
+        return self.a._piecewise_boundary and self.b._piecewise_boundary
+
     def _boundary_pieces(self, m: int, key: PRNGKeyArray):
         import jax
 
@@ -53,7 +73,9 @@ class AbstractCSG(AbstractGeometry):
         return jnp.concatenate([pa, pb]), jnp.concatenate([ma, mb])
 
     def _boundary_quadrature(self, n: int, key: PRNGKeyArray):
-        return csg_boundary_quadrature(self, n, key)
+        if self._piecewise_boundary:
+            return csg_boundary_quadrature(self, n, key)
+        return band_boundary_quadrature(self, n, key)  # a smooth blend somewhere below
 
     def _sample_interior(self, n: int, key: PRNGKeyArray):
         return bounding_box_interior(self, n, key)
@@ -70,8 +92,7 @@ class Union(AbstractCSG):
 
     @property
     def bounds(self) -> Float[Array, "dim 2"]:
-        ba, bb = self.a.bounds, self.b.bounds
-        return jnp.stack([jnp.minimum(ba[:, 0], bb[:, 0]), jnp.maximum(ba[:, 1], bb[:, 1])], -1)
+        return hull_bounds(self.a.bounds, self.b.bounds)
 
     def _sdf(self, x):
         return jnp.minimum(self.a._sdf(x), self.b._sdf(x))
@@ -88,10 +109,7 @@ class Intersection(AbstractCSG):
 
     @property
     def bounds(self) -> Float[Array, "dim 2"]:
-        ba, bb = self.a.bounds, self.b.bounds
-        lo = jnp.maximum(ba[:, 0], bb[:, 0])
-        hi = jnp.maximum(jnp.minimum(ba[:, 1], bb[:, 1]), lo)  # empty overlap: a flat box
-        return jnp.stack([lo, hi], -1)
+        return overlap_bounds(self.a.bounds, self.b.bounds)
 
     def _sdf(self, x):
         return jnp.maximum(self.a._sdf(x), self.b._sdf(x))

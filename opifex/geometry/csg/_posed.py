@@ -58,6 +58,10 @@ class Posed(AbstractGeometry):
     def dim(self) -> int:
         return self.shape.dim
 
+    @property
+    def _piecewise_boundary(self) -> bool:
+        return self.shape._piecewise_boundary
+
     def _to_local(self, x):
         # R^T y written as a sum of scaled rows: a short reduction, unrolled (see `vsum`)
         y = x - self.translation
@@ -102,6 +106,10 @@ class Scaled(AbstractGeometry):
     @property
     def dim(self) -> int:
         return self.shape.dim
+
+    @property
+    def _piecewise_boundary(self) -> bool:
+        return self.shape._piecewise_boundary
 
     @property
     def bounds(self) -> Float[Array, "dim 2"]:

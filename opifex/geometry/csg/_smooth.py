@@ -17,7 +17,7 @@ from jaxtyping import Array, Float, PRNGKeyArray
 from .._base import AbstractGeometry
 from .._validation import check_shape, non_negative
 from ..sampling import band_boundary_quadrature, bounding_box_interior
-from ._boolean import _check_operands
+from ._boolean import _check_operands, hull_bounds, overlap_bounds
 
 
 def smooth_min(a: Array, b: Array, k: Array) -> Array:
@@ -40,11 +40,13 @@ class AbstractSmoothCSG(AbstractGeometry):
     def dim(self) -> int:
         return self.a.dim
 
+    @property
+    def _piecewise_boundary(self) -> bool:
+        return False
+
     def _boundary_pieces(self, m: int, key: PRNGKeyArray):
-        raise NotImplementedError(
-            "a smooth CSG node cannot be an operand of a sharp CSG node's leaf sampler; "
-            "its boundary is not made of primitive boundaries"
-        )
+        # never called: `_piecewise_boundary` is False, so parents use the band sampler
+        raise NotImplementedError("a smooth blend's boundary is not made of primitive pieces")
 
     def _boundary_quadrature(self, n: int, key: PRNGKeyArray):
         return band_boundary_quadrature(self, n, key)
@@ -70,11 +72,7 @@ class SmoothUnion(AbstractSmoothCSG):
 
     @property
     def bounds(self) -> Float[Array, "dim 2"]:
-        ba, bb = self.a.bounds, self.b.bounds
-        grow = self.k / 4  # smin is at most k/4 below min
-        lo = jnp.minimum(ba[:, 0], bb[:, 0]) - grow
-        hi = jnp.maximum(ba[:, 1], bb[:, 1]) + grow
-        return jnp.stack([lo, hi], -1)
+        return hull_bounds(self.a.bounds, self.b.bounds, self.k / 4)  # smin >= min - k/4
 
     def _sdf(self, x):
         return smooth_min(self.a._sdf(x), self.b._sdf(x), self.k)
@@ -93,9 +91,7 @@ class SmoothIntersection(AbstractSmoothCSG):
 
     @property
     def bounds(self) -> Float[Array, "dim 2"]:
-        ba, bb = self.a.bounds, self.b.bounds
-        lo = jnp.maximum(ba[:, 0], bb[:, 0])
-        return jnp.stack([lo, jnp.maximum(jnp.minimum(ba[:, 1], bb[:, 1]), lo)], -1)
+        return overlap_bounds(self.a.bounds, self.b.bounds)
 
     def _sdf(self, x):
         return -smooth_min(-self.a._sdf(x), -self.b._sdf(x), self.k)

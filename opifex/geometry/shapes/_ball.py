@@ -14,7 +14,8 @@ from .._numerics import as_float_array, safe_norm, safe_normalize
 from .._validation import check_shape, positive
 
 
-def _unit_ball_volume(d: int) -> float:
+def unit_ball_volume(d: int) -> float:
+    """Volume of the unit ball in R^d: pi^(d/2) / Gamma(d/2 + 1)."""
     return math.pi ** (d / 2) / math.gamma(d / 2 + 1)
 
 
@@ -34,12 +35,12 @@ class AbstractBall(AbstractPrimitive):
 
     @property
     def measure(self) -> Float[Array, ""]:
-        return _unit_ball_volume(self.dim) * self.radius**self.dim
+        return unit_ball_volume(self.dim) * self.radius**self.dim
 
     @property
     def boundary_measure(self) -> Float[Array, ""]:
         # d/dr of the volume: d * V_d * r^(d-1)
-        return self.dim * _unit_ball_volume(self.dim) * self.radius ** (self.dim - 1)
+        return self.dim * unit_ball_volume(self.dim) * self.radius ** (self.dim - 1)
 
     def _sdf(self, x):
         return safe_norm(x - self.center) - self.radius

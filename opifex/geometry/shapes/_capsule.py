@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -13,10 +11,7 @@ from .._base import AbstractPrimitive
 from .._numerics import as_float_array, safe_div, safe_norm, safe_normalize, vdot
 from .._validation import check_shape, positive
 from ..sampling import bounding_box_interior
-
-
-def _unit_ball_volume(d: int) -> float:
-    return math.pi ** (d / 2) / math.gamma(d / 2 + 1)
+from ._ball import unit_ball_volume
 
 
 class Capsule(AbstractPrimitive):
@@ -53,18 +48,18 @@ class Capsule(AbstractPrimitive):
     def _lateral_measure(self):
         d = self.dim
         # length times the measure of the (d-2)-sphere of radius r
-        return self.length * (d - 1) * _unit_ball_volume(d - 1) * self.radius ** (d - 2)
+        return self.length * (d - 1) * unit_ball_volume(d - 1) * self.radius ** (d - 2)
 
     def _cap_measure(self):
         d = self.dim
-        return d * _unit_ball_volume(d) * self.radius ** (d - 1)
+        return d * unit_ball_volume(d) * self.radius ** (d - 1)
 
     @property
     def measure(self) -> Float[Array, ""]:
         d = self.dim
         return (
-            self.length * _unit_ball_volume(d - 1) * self.radius ** (d - 1)
-            + _unit_ball_volume(d) * self.radius**d
+            self.length * unit_ball_volume(d - 1) * self.radius ** (d - 1)
+            + unit_ball_volume(d) * self.radius**d
         )
 
     @property
