@@ -225,3 +225,43 @@ def test_no_retracing_for_same_structure():
     Circle(jnp.zeros(2), 3.0).distance(x)
     Circle(jnp.ones(2), 4.0).distance(x)
     assert _distance._cache_size() - before <= 1
+
+
+@pytest.mark.parametrize(
+    "build",
+    [
+        lambda: Rectangle(jnp.zeros(2), 1.0, 2.0),
+        lambda: Box(jnp.zeros(3), jnp.array([1.0, 2.0, 3.0])),
+        lambda: Capsule(jnp.zeros(2), jnp.array([1.0, 0.0]), 0.5),
+        lambda: Cylinder(jnp.zeros(3), 0.5, 2.0),
+        lambda: Polygon(jnp.array([[0.0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]])),
+        lambda: Torus(jnp.zeros(3), 1.0, 0.3),
+        lambda: Ellipse(jnp.zeros(2), jnp.array([2.0, 0.5])),
+    ],
+)
+def test_boundary_integral_gradients_are_unbiased(build):
+    """Divergence theorem: the flux of x/dim through the boundary is the volume, so the
+    gradient of its quadrature estimate must match the exact gradient of `measure` (this
+    failed by 15-25% for multi-piece shapes whose samples jumped between faces)."""
+    g = build()
+
+    def flux(shape):
+        q = shape.boundary_quadrature(100_000, jax.random.PRNGKey(3))
+        return jnp.sum(q.weights * jnp.sum(q.points * q.normals, -1)) / shape.dim
+
+    est = jax.tree_util.tree_leaves(jax.grad(flux)(g))
+    exact = jax.tree_util.tree_leaves(jax.grad(lambda s: s.measure)(g))
+    scale = max(float(jnp.max(jnp.abs(e))) for e in exact)
+    for a, b in zip(est, exact, strict=True):
+        np.testing.assert_allclose(a, b, atol=0.01 * scale)
+
+
+def test_band_sampler_weights_allow_reverse_mode():
+    g = smooth_union(Circle(jnp.zeros(2), 1.0), Circle(jnp.array([1.2, 0.0]), 0.7), 0.3)
+
+    def loss(shape):
+        q = shape.boundary_quadrature(128, jax.random.PRNGKey(0))
+        return jnp.sum(q.weights) + jnp.sum(shape.distance(q.points + q.normals))
+
+    leaves = jax.tree_util.tree_leaves(jax.grad(loss)(g))
+    assert all(np.all(np.isfinite(x)) for x in leaves)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import abc
 import functools
+import numbers
 from typing import NamedTuple
 
 import equinox as eqx
@@ -44,9 +45,9 @@ def _check_points(geometry: AbstractGeometry, x: ArrayLike) -> Array:
 
 
 def _check_n_points(n_points) -> int:
-    if isinstance(n_points, bool) or not isinstance(n_points, int) or n_points < 1:
+    if isinstance(n_points, bool) or not isinstance(n_points, numbers.Integral) or n_points < 1:
         raise ValueError(f"n_points must be a positive Python int, got {n_points!r}")
-    return n_points
+    return int(n_points)
 
 
 # Plain `jax.jit` (not `eqx.filter_jit`): every leaf of a geometry is an array (converters
@@ -176,9 +177,14 @@ class AbstractGeometry(eqx.Module):
 class AbstractPrimitive(AbstractGeometry):
     """A primitive shape: exact SDF, exact measures and a reparameterised boundary sampler.
 
-    Subclasses implement `_boundary_point(key) -> (point, normal)`: one point uniform on the
-    boundary written as a differentiable function of the parameters and the noise drawn from
-    `key`, so Monte-Carlo boundary integrals are differentiable in the shape parameters.
+    Subclasses implement `_boundary_point(key) -> (point, normal, weight)`: one point uniform
+    on the boundary written as a differentiable function of the parameters and the noise drawn
+    from `key`, and its one-sample quadrature weight (value: the boundary measure).  Boundaries
+    made of several pieces (faces, caps) pick the piece with stopped-gradient probabilities
+    and put the piece measure's derivative into the weight (`piece_choice`); a point that
+    jumped between pieces as a parameter moved would make gradients of boundary integrals
+    biased (measured: d/dw of the integral of |x|^2 over a 1 x 2 rectangle came out 3.83
+    instead of 4.5 before this).
     """
 
     @property
@@ -194,18 +200,30 @@ class AbstractPrimitive(AbstractGeometry):
     @abc.abstractmethod
     def _boundary_point(
         self, key: PRNGKeyArray
-    ) -> tuple[Float[Array, " dim"], Float[Array, " dim"]]:
-        """One boundary point, uniform in boundary measure, and its outward unit normal."""
+    ) -> tuple[Float[Array, " dim"], Float[Array, " dim"], Float[Array, ""]]:
+        """One uniform boundary point, its outward unit normal and its one-sample weight."""
 
     @property
     def _piecewise_boundary(self) -> bool:
         return True
 
     def _boundary_quadrature(self, n: int, key: PRNGKeyArray) -> BoundarySample:
-        points, normals = jax.vmap(self._boundary_point)(jax.random.split(key, n))
-        weights = jnp.full((n,), self.boundary_measure / n)
-        return BoundarySample(points, normals, weights)
+        points, normals, weights = jax.vmap(self._boundary_point)(jax.random.split(key, n))
+        return BoundarySample(points, normals, weights / n)
 
     def _boundary_pieces(self, m: int, key: PRNGKeyArray):
-        points, _ = jax.vmap(self._boundary_point)(jax.random.split(key, m))
+        points, _, _ = jax.vmap(self._boundary_point)(jax.random.split(key, m))
         return points, jnp.full((m,), self.boundary_measure)
+
+
+def piece_choice(u: Float[Array, ""], measures: Float[Array, " k"]) -> tuple[Array, Array]:
+    """Pick piece `k` with probability measures[k] / sum(measures) from a uniform `u`.
+
+    Returns the index and the one-sample quadrature weight sum(m) * m_k / m_k evaluated with
+    stopped gradients in the selection: its value is the total measure, its gradient carries
+    d m_k, which is what makes reparameterised boundary integrals unbiased.
+    """
+    fixed = jax.lax.stop_gradient(measures)
+    cum = jnp.cumsum(fixed)
+    k = jnp.minimum(jnp.searchsorted(cum, u * cum[-1], side="right"), measures.shape[0] - 1)
+    return k, cum[-1] * measures[k] / fixed[k]

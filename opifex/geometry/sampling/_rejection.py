@@ -7,7 +7,7 @@ positions; then keeping the first accepted ones of the last round is unbiased an
 is an exact draw from the proposal distribution conditioned on acceptance.  (An earlier
 version shuffled each round instead; `jax.random.permutation` is a sort and cost 90% of the
 sampling time on CPU.)  If the acceptance rate is so low that
-`max_rounds` rounds do not fill the buffer, an `EqxRuntimeError` names the shortfall.
+`max_rounds` rounds do not fill the buffer, an `equinox.EquinoxRuntimeError` names the shortfall.
 
 The samplers here are not reverse-differentiable in the geometry's parameters (their points
 are `stop_gradient`-ed): use a primitive's reparameterised sampler when you need gradients of
@@ -169,7 +169,9 @@ def band_boundary_quadrature(geometry, n: int, key: PRNGKeyArray, rel_width: flo
             d, g = value_and_grad(points)
             g2 = jnp.maximum(jnp.sum(g * g, -1, keepdims=True), eps(bounds.dtype))
             points = points - d[:, None] * g / g2
-        return points, accept, jnp.where(band, gnorm, 0.0) * box_measure / (2 * width * m)
+        stat = jnp.where(band, gnorm, 0.0) * box_measure / (2 * width * m)
+        # nothing differentiable may leave the while_loop (reverse mode cannot cross it)
+        return jax.lax.stop_gradient((points, accept, stat))
 
     points, measure = rejection_fill(
         key, n, m, geometry.dim, bounds.dtype, propose, "boundary points (band sampler)"

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, PRNGKeyArray
 
-from .._base import AbstractPrimitive
+from .._base import AbstractPrimitive, piece_choice
 from .._numerics import (
     as_float_array,
     bisect_increasing,
@@ -97,16 +97,16 @@ class Cylinder(AbstractPrimitive):
         sel, v, w = jax.random.uniform(key, (3,), dtype)
         lateral = 2 * jnp.pi * self.radius * self.height
         cap = jnp.pi * self.radius**2
-        s = sel * (lateral + 2 * cap)
+        piece, weight = piece_choice(sel, jnp.stack([lateral, cap, cap]))
         phi = 2 * jnp.pi * w
         radial = jnp.cos(phi) * e1 + jnp.sin(phi) * e2
-        on_side = s < lateral
-        top = s >= lateral + cap
+        on_side = piece == 0
+        top = piece == 2
         cap_sign = jnp.where(top, 1.0, -1.0).astype(dtype)
         side_point = (v - 0.5) * self.height * u + self.radius * radial
         cap_point = cap_sign * self.height / 2 * u + self.radius * jnp.sqrt(v) * radial
         point = self.center + jnp.where(on_side, side_point, cap_point)
-        return point, jnp.where(on_side, radial, cap_sign * u)
+        return point, jnp.where(on_side, radial, cap_sign * u), weight
 
     def _sample_interior(self, n: int, key: PRNGKeyArray):
         dtype = self.center.dtype
@@ -195,7 +195,7 @@ class Torus(AbstractPrimitive):
         radial = jnp.cos(phi) * e1 + jnp.sin(phi) * e2
         normal = jnp.cos(v) * radial + jnp.sin(v) * u
         point = self.center + big * radial + small * normal
-        return point, normal
+        return point, normal, self.boundary_measure
 
     def _sample_interior(self, n: int, key: PRNGKeyArray):
         return bounding_box_interior(self, n, key)

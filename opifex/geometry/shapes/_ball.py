@@ -48,7 +48,7 @@ class AbstractBall(AbstractPrimitive):
     def _boundary_point(self, key: PRNGKeyArray):
         # An isotropic Gaussian direction is uniform on the sphere (Muller 1959).
         n = safe_normalize(jax.random.normal(key, (self.dim,), self.center.dtype))
-        return self.center + self.radius * n, n
+        return self.center + self.radius * n, n, self.boundary_measure
 
     def _sample_interior(self, n: int, key: PRNGKeyArray):
         k_dir, k_rad = jax.random.split(key)

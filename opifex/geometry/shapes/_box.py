@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
-from .._base import AbstractPrimitive
+from .._base import AbstractPrimitive, piece_choice
 from .._numerics import as_float_array, safe_norm, vmax
 from .._validation import check_shape, positive
 
@@ -62,14 +62,14 @@ class AbstractBox(AbstractPrimitive):
         dtype = self.center.dtype
         k_face, k_pos = jax.random.split(key)
         # face 2i is the -e_i face, 2i+1 the +e_i face; pick one in proportion to its measure
-        cum = jnp.cumsum(jnp.repeat(self._face_measures(), 2))
-        s = jax.random.uniform(k_face, (), dtype) * cum[-1]
-        face = jnp.minimum(jnp.searchsorted(cum, s, side="right"), 2 * self.dim - 1)
+        u_face = jax.random.uniform(k_face, (), dtype)
+        face, weight = piece_choice(u_face, jnp.repeat(self._face_measures(), 2))
         axis, sign = face // 2, jnp.where(face % 2 == 1, 1.0, -1.0).astype(dtype)
         on_axis = jnp.arange(self.dim) == axis
         u = jax.random.uniform(k_pos, (self.dim,), dtype, -1.0, 1.0)
         local = jnp.where(on_axis, sign, u)
-        return self.center + local * self.half_size, jnp.where(on_axis, sign, 0.0).astype(dtype)
+        normal = jnp.where(on_axis, sign, 0.0).astype(dtype)
+        return self.center + local * self.half_size, normal, weight
 
     def _sample_interior(self, n: int, key: PRNGKeyArray):
         u = jax.random.uniform(key, (n, self.dim), self.center.dtype, -1.0, 1.0)

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
-from .._base import AbstractPrimitive
+from .._base import AbstractPrimitive, piece_choice
 from .._numerics import as_float_array, safe_div, safe_norm, safe_normalize, vdot
 from .._validation import check_shape, positive
 from ..sampling import bounding_box_interior
@@ -75,7 +75,10 @@ class Capsule(AbstractPrimitive):
         dtype = self.start.dtype
         k_sel, k_t, k_g = jax.random.split(key, 3)
         lateral, cap = self._lateral_measure(), self._cap_measure()
-        on_side = jax.random.uniform(k_sel, (), dtype) * (lateral + cap) < lateral
+        piece, weight = piece_choice(
+            jax.random.uniform(k_sel, (), dtype), jnp.stack([lateral, cap])
+        )
+        on_side = piece == 0
         axis = safe_normalize(self.end - self.start)
         g = safe_normalize(jax.random.normal(k_g, (self.dim,), dtype))
         # a Gaussian projected off the axis is uniform on the circle (sphere) around it
@@ -86,7 +89,7 @@ class Capsule(AbstractPrimitive):
         cap_center = jnp.where(end_cap, self.end, self.start)
         cap_point = cap_center + self.radius * g
         point = jnp.where(on_side, side_point, cap_point)
-        return point, jnp.where(on_side, perp, g)
+        return point, jnp.where(on_side, perp, g), weight
 
     def _sample_interior(self, n: int, key: PRNGKeyArray):
         return bounding_box_interior(self, n, key)

@@ -102,7 +102,7 @@ class Ellipse(AbstractPrimitive):
         t = jnp.interp(s, arc, theta)
         point = self.center + jnp.stack([a * jnp.cos(t), b * jnp.sin(t)])
         normal = jnp.stack([b * jnp.cos(t), a * jnp.sin(t)])
-        return point, normal / safe_norm(normal)
+        return point, normal / safe_norm(normal), self.boundary_measure
 
     def _sample_interior(self, n: int, key: PRNGKeyArray):
         k_r, k_t = jax.random.split(key)

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, PRNGKeyArray
 
-from .._base import AbstractPrimitive
+from .._base import AbstractPrimitive, piece_choice
 from .._numerics import _UNROLL, as_float_array, safe_div, safe_norm, vsum
 from .._validation import is_traced
 from ..sampling import bounding_box_interior
@@ -120,16 +120,17 @@ class Polygon(AbstractPrimitive):
         return _value_at_min(dists, jnp.where(interior, by_line, sign * dists))
 
     def _boundary_point(self, key: PRNGKeyArray):
+        # Edge chosen with stopped-gradient probabilities and an independent position along
+        # it: a continuous arc-length map would let points slide across vertices as they move,
+        # where the normal jumps, biasing gradients of normal-dependent boundary integrals.
         v, e = self._edges()
         lengths = safe_norm(e)
-        cum = jnp.cumsum(lengths)
-        s = jax.random.uniform(key, (), v.dtype) * cum[-1]
-        i = jnp.minimum(jnp.searchsorted(cum, s, side="right"), len(lengths) - 1)
-        t = (s - (cum[i] - lengths[i])) / lengths[i]
-        point = v[i] + t * e[i]
+        k_edge, k_pos = jax.random.split(key)
+        i, weight = piece_choice(jax.random.uniform(k_edge, (), v.dtype), lengths)
+        point = v[i] + jax.random.uniform(k_pos, (), v.dtype) * e[i]
         orientation = jnp.sign(self.signed_area)
         normal = orientation * jnp.stack([e[i, 1], -e[i, 0]]) / lengths[i]
-        return point, normal
+        return point, normal, weight
 
     def _sample_interior(self, n: int, key: PRNGKeyArray):
         return bounding_box_interior(self, n, key)
