@@ -60,12 +60,3 @@ def non_negative(name: str) -> Callable[[ArrayLike], Array]:
         return check_value(as_float_array(x), lambda a: a >= 0, name, "non-negative")
 
     return convert
-
-
-def finite(name: str) -> Callable[[ArrayLike], Array]:
-    """Converter: float array whose entries must all be finite."""
-
-    def convert(x: ArrayLike) -> Array:
-        return check_value(as_float_array(x), jnp.isfinite, name, "finite")
-
-    return convert

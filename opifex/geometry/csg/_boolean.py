@@ -16,6 +16,8 @@ everywhere, because min/max preserve the sign of the operands.
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
@@ -55,6 +57,10 @@ class AbstractCSG(AbstractGeometry):
 
     a: eqx.AbstractVar[AbstractGeometry]
     b: eqx.AbstractVar[AbstractGeometry]
+    op_name: ClassVar[str]  # the public function's name, used in error messages
+
+    def __check_init__(self):
+        _check_operands(self.a, self.b, self.op_name)
 
     @property
     def dim(self) -> int:
@@ -87,8 +93,7 @@ class Union(AbstractCSG):
     a: AbstractGeometry
     b: AbstractGeometry
 
-    def __check_init__(self):
-        _check_operands(self.a, self.b, "union")
+    op_name: ClassVar[str] = "union"
 
     @property
     def bounds(self) -> Float[Array, "dim 2"]:
@@ -104,8 +109,7 @@ class Intersection(AbstractCSG):
     a: AbstractGeometry
     b: AbstractGeometry
 
-    def __check_init__(self):
-        _check_operands(self.a, self.b, "intersection")
+    op_name: ClassVar[str] = "intersection"
 
     @property
     def bounds(self) -> Float[Array, "dim 2"]:
@@ -121,8 +125,7 @@ class Difference(AbstractCSG):
     a: AbstractGeometry
     b: AbstractGeometry
 
-    def __check_init__(self):
-        _check_operands(self.a, self.b, "difference")
+    op_name: ClassVar[str] = "difference"
 
     @property
     def bounds(self) -> Float[Array, "dim 2"]:

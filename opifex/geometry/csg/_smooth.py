@@ -10,6 +10,8 @@ distances, and their boundary sampling uses the coarea band sampler.
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
@@ -35,6 +37,11 @@ class AbstractSmoothCSG(AbstractGeometry):
     a: eqx.AbstractVar[AbstractGeometry]
     b: eqx.AbstractVar[AbstractGeometry]
     k: eqx.AbstractVar[Float[Array, ""]]
+    op_name: ClassVar[str]  # the public function's name, used in error messages
+
+    def __check_init__(self):
+        _check_operands(self.a, self.b, self.op_name)
+        check_shape(self.k, (), f"{self.op_name} k")
 
     @property
     def dim(self) -> int:
@@ -66,9 +73,7 @@ class SmoothUnion(AbstractSmoothCSG):
     b: AbstractGeometry
     k: Float[Array, ""] = eqx.field(converter=_k_converter)
 
-    def __check_init__(self):
-        _check_operands(self.a, self.b, "smooth_union")
-        check_shape(self.k, (), "smooth_union k")
+    op_name: ClassVar[str] = "smooth_union"
 
     @property
     def bounds(self) -> Float[Array, "dim 2"]:
@@ -85,9 +90,7 @@ class SmoothIntersection(AbstractSmoothCSG):
     b: AbstractGeometry
     k: Float[Array, ""] = eqx.field(converter=_k_converter)
 
-    def __check_init__(self):
-        _check_operands(self.a, self.b, "smooth_intersection")
-        check_shape(self.k, (), "smooth_intersection k")
+    op_name: ClassVar[str] = "smooth_intersection"
 
     @property
     def bounds(self) -> Float[Array, "dim 2"]:
@@ -104,9 +107,7 @@ class SmoothDifference(AbstractSmoothCSG):
     b: AbstractGeometry
     k: Float[Array, ""] = eqx.field(converter=_k_converter)
 
-    def __check_init__(self):
-        _check_operands(self.a, self.b, "smooth_difference")
-        check_shape(self.k, (), "smooth_difference k")
+    op_name: ClassVar[str] = "smooth_difference"
 
     @property
     def bounds(self) -> Float[Array, "dim 2"]:

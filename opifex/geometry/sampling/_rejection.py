@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
-from .._numerics import eps
+from .._numerics import eps, vsum
 
 MAX_ROUNDS = 2000
 MIN_PROPOSALS = 1024
@@ -162,12 +162,12 @@ def band_boundary_quadrature(geometry, n: int, key: PRNGKeyArray, rel_width: flo
             k_pos, (m, geometry.dim), bounds.dtype, lo[None, :], hi[None, :]
         )
         d, g = value_and_grad(points)
-        gnorm = jnp.minimum(jnp.sqrt(jnp.sum(g * g, -1)), 1.0)
+        gnorm = jnp.minimum(jnp.sqrt(vsum(g * g)), 1.0)
         band = jnp.abs(d) < width
         accept = band & (jax.random.uniform(k_thin, (m,), bounds.dtype) < gnorm)
         for _ in range(3):
             d, g = value_and_grad(points)
-            g2 = jnp.maximum(jnp.sum(g * g, -1, keepdims=True), eps(bounds.dtype))
+            g2 = jnp.maximum(vsum(g * g, keepdims=True), eps(bounds.dtype))
             points = points - d[:, None] * g / g2
         stat = jnp.where(band, gnorm, 0.0) * box_measure / (2 * width * m)
         # nothing differentiable may leave the while_loop (reverse mode cannot cross it)
