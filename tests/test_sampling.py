@@ -225,3 +225,18 @@ def test_sharp_node_over_smooth_blend_uses_band_sampler():
     hole = 2 * math.pi * 0.3
     share = hole / float(q.weights.sum())
     assert _share_ok(on_hole.sum(), 4000, share, sigmas=6)
+
+
+def test_union_of_touching_rectangles_skips_the_shared_edge():
+    """An L-shaped domain from two rectangles side by side: the edge they share is interior."""
+    left = Rectangle(jnp.array([0.5, 1.0]), 1.0, 2.0)
+    bottom = Rectangle(jnp.array([1.5, 0.5]), 1.0, 1.0)
+    ell = union(left, bottom)
+    q = ell.boundary_quadrature(N, KEY)
+    x = np.asarray(q.points)
+    np.testing.assert_allclose(q.weights.sum(), 8.0, rtol=0.02)  # perimeter of the L
+    on_shared = (np.abs(x[:, 0] - 1.0) < 1e-9) & (x[:, 1] < 1.0 - 1e-9)
+    assert on_shared.sum() == 0
+    # the L's six edges get their length shares: right edge of the bottom square, length 1
+    right = np.abs(x[:, 0] - 2.0) < 1e-9
+    assert _share_ok(right.sum(), N, 1 / 8)

@@ -108,9 +108,10 @@ class AbstractGeometry(eqx.Module):
     @abc.abstractmethod
     def _boundary_pieces(
         self, m: int, key: PRNGKeyArray
-    ) -> tuple[Float[Array, "k dim"], Float[Array, " k"]]:
+    ) -> tuple[Float[Array, "k dim"], Float[Array, "k dim"], Float[Array, " k"]]:
         """Candidates for CSG boundary sampling: `m` uniform points on the boundary of every
-        primitive leaf below this node, each tagged with the measure of its leaf."""
+        primitive leaf below this node, with the leaf's outward normals, each tagged with the
+        measure of its leaf."""
 
     @property
     @abc.abstractmethod
@@ -212,8 +213,8 @@ class AbstractPrimitive(AbstractGeometry):
         return BoundarySample(points, normals, weights / n)
 
     def _boundary_pieces(self, m: int, key: PRNGKeyArray):
-        points, _, _ = jax.vmap(self._boundary_point)(jax.random.split(key, m))
-        return points, jnp.full((m,), self.boundary_measure)
+        points, normals, _ = jax.vmap(self._boundary_point)(jax.random.split(key, m))
+        return points, normals, jnp.full((m,), self.boundary_measure)
 
 
 def piece_choice(u: Float[Array, ""], measures: Float[Array, " k"]) -> tuple[Array, Array]:

@@ -19,6 +19,7 @@ from __future__ import annotations
 from typing import ClassVar
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
@@ -71,12 +72,9 @@ class AbstractCSG(AbstractGeometry):
         return self.a._piecewise_boundary and self.b._piecewise_boundary
 
     def _boundary_pieces(self, m: int, key: PRNGKeyArray):
-        import jax
-
         ka, kb = jax.random.split(key)
-        pa, ma = self.a._boundary_pieces(m, ka)
-        pb, mb = self.b._boundary_pieces(m, kb)
-        return jnp.concatenate([pa, pb]), jnp.concatenate([ma, mb])
+        pieces = zip(self.a._boundary_pieces(m, ka), self.b._boundary_pieces(m, kb), strict=True)
+        return tuple(jnp.concatenate(pair) for pair in pieces)
 
     def _boundary_quadrature(self, n: int, key: PRNGKeyArray):
         if self._piecewise_boundary:

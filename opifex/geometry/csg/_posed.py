@@ -90,8 +90,8 @@ class Posed(AbstractGeometry):
         return self._to_world(self.shape._sample_interior(n, key))
 
     def _boundary_pieces(self, m: int, key: PRNGKeyArray):
-        p, meas = self.shape._boundary_pieces(m, key)
-        return self._to_world(p), meas
+        p, nrm, meas = self.shape._boundary_pieces(m, key)
+        return self._to_world(p), nrm @ self.rotation.T, meas
 
 
 class Scaled(AbstractGeometry):
@@ -128,8 +128,8 @@ class Scaled(AbstractGeometry):
         return self.factor * self.shape._sample_interior(n, key)
 
     def _boundary_pieces(self, m: int, key: PRNGKeyArray):
-        p, meas = self.shape._boundary_pieces(m, key)
-        return self.factor * p, meas * self.factor ** (self.dim - 1)
+        p, nrm, meas = self.shape._boundary_pieces(m, key)
+        return self.factor * p, nrm, meas * self.factor ** (self.dim - 1)
 
 
 def posed(

@@ -88,11 +88,14 @@ def csg_boundary_quadrature(geometry, n: int, key: PRNGKeyArray):
 
     Each proposal picks a leaf with probability proportional to its boundary measure and a
     uniform point on that leaf's boundary (so proposals are uniform on the union of all leaf
-    boundaries), and is kept when it lies on the boundary of the whole tree, i.e. where the
-    tree's sharp min/max SDF is zero.  That single test is the CSG set logic: a union keeps a
-    leaf's points not strictly inside the other operand, a difference keeps A's points outside
-    B and B's points inside A.  Normals are the tree's own outward normals (so a hole's normals
-    point into the hole).  Weights are equal and sum to the Monte-Carlo estimate
+    boundaries), and is kept when it lies on the boundary of the whole tree: the tree's sharp
+    min/max SDF is zero there, and it has opposite signs a small step to either side along the
+    leaf's normal.  The zero test is the CSG set logic (a union keeps a leaf's points not
+    strictly inside the other operand, a difference keeps A's points outside B and B's points
+    inside A); the two-sided test rejects faces that operands share from opposite sides, such
+    as the internal edge of two rectangles placed side by side, which are interior to a union
+    although its SDF vanishes there.  Normals are the tree's own outward normals (so a hole's
+    normals point into the hole).  Weights are equal and sum to the Monte-Carlo estimate
     (total leaf measure) x (surviving fraction).
     """
     from .._base import BoundarySample
@@ -103,11 +106,15 @@ def csg_boundary_quadrature(geometry, n: int, key: PRNGKeyArray):
 
     def propose(k):
         k_pieces, k_leaf = jax.random.split(k)
-        points, measures = jax.lax.stop_gradient(geometry._boundary_pieces(m, k_pieces))
+        points, normals, measures = jax.lax.stop_gradient(geometry._boundary_pieces(m, k_pieces))
         leaf_measure = measures.reshape(-1, m)[:, 0]
         leaf = jax.random.categorical(k_leaf, jnp.log(leaf_measure), shape=(m,))
-        points = points[leaf * m + jnp.arange(m)]
-        on_boundary = jnp.abs(jax.vmap(geometry._sdf)(points)) <= tol
+        pick = leaf * m + jnp.arange(m)
+        points, normals = points[pick], normals[pick]
+        sdf = jax.vmap(geometry._sdf)
+        step = 16 * tol * normals
+        two_sided = (sdf(points + step) > 0) != (sdf(points - step) > 0)
+        on_boundary = (jnp.abs(sdf(points)) <= tol) & two_sided
         return points, on_boundary, on_boundary * (jnp.sum(leaf_measure) / m)
 
     points, measure = rejection_fill(key, n, m, geometry.dim, dtype, propose, "CSG boundary points")
