@@ -158,6 +158,20 @@ def test_finite_gradients_and_unit_normals_at_singular_points(build, x):
     assert np.all(np.isfinite(jax.jacrev(g.compute_normal)(x)))
 
 
+def test_corner_normals_are_the_symmetric_average():
+    box = Box(jnp.zeros(3), jnp.ones(3))
+    corners = jnp.array([[0.5, 0.5, 0.5], [-0.5, 0.5, -0.5], [0.5, 0.5, 0.0]])
+    expected = jnp.array([[1.0, 1, 1], [-1, 1, -1], [1, 1, 0]])
+    expected = expected / jnp.linalg.norm(expected, axis=-1, keepdims=True)
+    np.testing.assert_allclose(box.compute_normal(corners), expected, atol=1e-12)
+    rect = Rectangle(jnp.zeros(2), 2.0, 1.0)
+    np.testing.assert_allclose(
+        rect.compute_normal(jnp.array([-1.0, 0.5])),
+        jnp.array([-1.0, 1.0]) / jnp.sqrt(2.0),
+        atol=1e-12,
+    )
+
+
 def test_so3_exp_gradient_at_identity_and_rodrigues():
     j = jax.jacfwd(so3_exp)(jnp.zeros(3))
     assert np.all(np.isfinite(j))

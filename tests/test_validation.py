@@ -23,6 +23,10 @@ from opifex.geometry import (
     union,
 )
 
+# How an eqx.error_if failure reaches the caller depends on the entry point: EquinoxRuntimeError
+# under filter_jit, a JaxRuntimeError (or ValueError) wrapping it from the callback under jax.jit.
+RUNTIME_ERRORS = (eqx.EquinoxRuntimeError, jax.errors.JaxRuntimeError, ValueError)
+
 
 @pytest.mark.parametrize(
     "build,match",
@@ -80,8 +84,7 @@ def test_invalid_traced_value_fails_at_run_time():
         return Circle(jnp.zeros(2), r).distance(jnp.ones(2))
 
     assert float(f(1.0)) == pytest.approx(2**0.5 - 1)
-    # under jax.jit the EquinoxRuntimeError reaches the caller wrapped by the runtime callback
-    with pytest.raises((eqx.EquinoxRuntimeError, ValueError), match="radius must be positive"):
+    with pytest.raises(RUNTIME_ERRORS, match="radius must be positive"):
         jax.block_until_ready(f(-1.0))
 
 
@@ -90,3 +93,36 @@ def test_integer_parameters_become_floats():
     assert jnp.issubdtype(c.center.dtype, jnp.floating)
     assert jnp.issubdtype(c.radius.dtype, jnp.floating)
     assert float(c.distance(jnp.array([3, 0]))) == 2.0
+
+
+@pytest.mark.parametrize(
+    "build,match",
+    [
+        (lambda v: Torus(jnp.zeros(3), v, 1.0), "major_radius must exceed minor_radius"),
+        (lambda v: Cylinder(jnp.zeros(3), 1.0, 1.0, v * jnp.zeros(3)), "axis must be a non-zero"),
+        (lambda v: Torus(jnp.zeros(3), 2.0, 1.0, v * jnp.zeros(3)), "axis must be a non-zero"),
+        (lambda v: posed(Circle(jnp.zeros(2), 1.0), v * jnp.eye(2)), "proper rotation"),
+        (
+            lambda v: posed(Circle(jnp.zeros(2), 1.0), jnp.diag(jnp.stack([v, -v]))),
+            "proper rotation",
+        ),
+    ],
+)
+def test_invalid_traced_construction_fails_at_run_time(build, match):
+    @jax.jit
+    def f(v):
+        return build(v).distance(jnp.ones(build(v).dim) * 3.0)
+
+    with pytest.raises(RUNTIME_ERRORS, match=match):
+        jax.block_until_ready(f(0.5 if "minor" in match else 2.0 if "rotation" in match else 1.0))
+
+
+def test_valid_traced_construction_runs():
+    @jax.jit
+    def f(big, angle):
+        torus = Torus(jnp.zeros(3), big, 0.5)
+        disk = posed(Circle(jnp.zeros(2), 1.0), angle, jnp.zeros(2))
+        return torus.distance(jnp.zeros(3)), disk.distance(jnp.array([2.0, 0.0]))
+
+    d_torus, d_disk = f(2.0, 0.3)
+    assert float(d_torus) == pytest.approx(1.5) and float(d_disk) == pytest.approx(1.0)

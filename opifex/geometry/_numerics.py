@@ -7,6 +7,7 @@ derivative never produces NaN that `jnp.where` would then multiply by zero and k
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
@@ -52,14 +53,39 @@ def vsum(x: Array, keepdims: bool = False) -> Array:
     return _reduce_last(jnp.add, jnp.sum, x, keepdims)
 
 
+def _tied_extremum(op):
+    """Unrolled max/min over the last axis whose derivative is shared equally among tied
+    entries, as `jnp.max` does.  A plain chain of pairwise `maximum`s splits ties 1/4, 1/4,
+    1/2, which tilted the normal at a 3D box corner to (1, 1, 2)/sqrt(6)."""
+
+    @jax.custom_jvp
+    def extremum(x):
+        return _reduce_last(op, None, x, False)
+
+    @extremum.defjvp
+    def _jvp(primals, tangents):
+        (x,), (t,) = primals, tangents
+        value = extremum(x)
+        hit = (x == value[..., None]).astype(x.dtype)
+        return value, vsum(hit * t) / vsum(hit)
+
+    return extremum
+
+
+_tied_max = _tied_extremum(jnp.maximum)
+_tied_min = _tied_extremum(jnp.minimum)
+
+
 def vmax(x: Array, keepdims: bool = False) -> Array:
-    """Maximum over the last axis (unrolled when short)."""
-    return _reduce_last(jnp.maximum, jnp.max, x, keepdims)
+    """Maximum over the last axis (unrolled when short; ties share the derivative)."""
+    out = _tied_max(x) if x.shape[-1] <= _UNROLL else jnp.max(x, axis=-1)
+    return out[..., None] if keepdims else out
 
 
 def vmin(x: Array, keepdims: bool = False) -> Array:
-    """Minimum over the last axis (unrolled when short)."""
-    return _reduce_last(jnp.minimum, jnp.min, x, keepdims)
+    """Minimum over the last axis (unrolled when short; ties share the derivative)."""
+    out = _tied_min(x) if x.shape[-1] <= _UNROLL else jnp.min(x, axis=-1)
+    return out[..., None] if keepdims else out
 
 
 def vdot(a: Array, b: Array) -> Array:
@@ -123,7 +149,6 @@ def bisect_increasing(f, lo: Array, hi: Array, steps: int) -> Array:
     stop gradients through it and recover derivatives by the envelope theorem or one Newton
     step with live parameters (implicit function theorem).
     """
-    import jax
 
     def body(_, bracket):
         a, b = bracket

@@ -60,3 +60,13 @@ def non_negative(name: str) -> Callable[[ArrayLike], Array]:
         return check_value(as_float_array(x), lambda a: a >= 0, name, "non-negative")
 
     return convert
+
+
+def nonzero_vector(name: str) -> Callable[[ArrayLike], Array]:
+    """Converter: float vector that must not be zero (a direction)."""
+
+    def convert(x: ArrayLike) -> Array:
+        arr = as_float_array(x)
+        return check_value(arr, lambda a: jnp.any(a != 0), name, "a non-zero vector")
+
+    return convert

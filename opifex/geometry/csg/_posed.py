@@ -28,6 +28,16 @@ def _as_rotation(rotation: ArrayLike) -> Array:
         return rotation_matrix_2d(r)
     if r.shape == (3,):
         return so3_exp(r)
+    if is_traced(r) and r.ndim == 2 and r.shape[0] == r.shape[1]:
+        # concrete matrices get a ValueError in Posed.__check_init__; traced ones fail at run
+        # time instead of silently distorting distances
+        tol = 1e-4 if r.dtype == jnp.float32 else 1e-8
+        gram_error = jnp.max(jnp.abs(r.T @ r - jnp.eye(r.shape[0], dtype=r.dtype)))
+        r = eqx.error_if(
+            r,
+            (gram_error > tol) | (jnp.linalg.det(r) <= 0),
+            "Posed rotation must be a proper rotation matrix (orthonormal, det +1)",
+        )
     return r
 
 

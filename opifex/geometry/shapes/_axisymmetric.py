@@ -9,7 +9,6 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from .._base import AbstractPrimitive, piece_choice
@@ -22,7 +21,7 @@ from .._numerics import (
     safe_normalize,
     vdot,
 )
-from .._validation import check_shape, is_traced, positive
+from .._validation import check_shape, is_traced, nonzero_vector, positive
 from ..sampling import bounding_box_interior
 from ._box import box_sdf
 
@@ -38,9 +37,7 @@ def _axial_radial(x, center, u):
 
 
 def _check_axis(axis, owner: str) -> None:
-    check_shape(axis, (3,), f"{owner} axis")
-    if not is_traced(axis) and not np.linalg.norm(np.asarray(axis)) > 0:
-        raise ValueError(f"{owner} axis must be a non-zero vector")
+    check_shape(axis, (3,), f"{owner} axis")  # non-zero is checked by the converter
 
 
 def _default_axis():
@@ -56,7 +53,9 @@ class Cylinder(AbstractPrimitive):
     center: Float[Array, "3"] = eqx.field(converter=as_float_array)
     radius: Float[Array, ""] = eqx.field(converter=positive("radius"))
     height: Float[Array, ""] = eqx.field(converter=positive("height"))
-    axis: Float[Array, "3"] = eqx.field(converter=as_float_array, default_factory=_default_axis)
+    axis: Float[Array, "3"] = eqx.field(
+        converter=nonzero_vector("axis"), default_factory=_default_axis
+    )
 
     def __check_init__(self):
         check_shape(self.center, (3,), "Cylinder center")
@@ -126,10 +125,22 @@ class Torus(AbstractPrimitive):
     SDF: |(rho - R, h)| - r, exact for a ring torus.
     """
 
-    center: Float[Array, "3"] = eqx.field(converter=as_float_array)
-    major_radius: Float[Array, ""] = eqx.field(converter=positive("major_radius"))
-    minor_radius: Float[Array, ""] = eqx.field(converter=positive("minor_radius"))
-    axis: Float[Array, "3"] = eqx.field(converter=as_float_array, default_factory=_default_axis)
+    center: Float[Array, "3"]
+    major_radius: Float[Array, ""]
+    minor_radius: Float[Array, ""]
+    axis: Float[Array, "3"]
+
+    def __init__(self, center, major_radius, minor_radius, axis=None):
+        self.center = as_float_array(center)
+        big = positive("major_radius")(major_radius)
+        small = positive("minor_radius")(minor_radius)
+        if is_traced(big) or is_traced(small):
+            # the concrete case gets a ValueError with the values in __check_init__
+            small = eqx.error_if(
+                small, ~(big > small), "Torus major_radius must exceed minor_radius (a ring torus)"
+            )
+        self.major_radius, self.minor_radius = big, small
+        self.axis = nonzero_vector("axis")(_default_axis() if axis is None else axis)
 
     def __check_init__(self):
         check_shape(self.center, (3,), "Torus center")
