@@ -53,10 +53,15 @@ def vsum(x: Array, keepdims: bool = False) -> Array:
     return _reduce_last(jnp.add, jnp.sum, x, keepdims)
 
 
-def _tied_extremum(op):
+def _tied_extremum(op, at_least):
     """Unrolled max/min over the last axis whose derivative is shared equally among tied
     entries, as `jnp.max` does.  A plain chain of pairwise `maximum`s splits ties 1/4, 1/4,
-    1/2, which tilted the normal at a 3D box corner to (1, 1, 2)/sqrt(6)."""
+    1/2, which tilted the normal at a 3D box corner to (1, 1, 2)/sqrt(6).
+
+    The tie mask compares the inputs with each other (entry i wins if it is `at_least` every
+    entry), never with the recomputed extremum: under jit, XLA's fused max need not compare
+    equal to any input, which made the mask empty and the derivative 0/0.
+    """
 
     @jax.custom_jvp
     def extremum(x):
@@ -65,15 +70,23 @@ def _tied_extremum(op):
     @extremum.defjvp
     def _jvp(primals, tangents):
         (x,), (t,) = primals, tangents
-        value = extremum(x)
-        hit = (x == value[..., None]).astype(x.dtype)
-        return value, vsum(hit * t) / vsum(hit)
+        n = x.shape[-1]
+        wins = []
+        for i in range(n):
+            win = x[..., i] == x[..., i]  # False only for NaN
+            for j in range(n):
+                if j != i:
+                    win = win & at_least(x[..., i], x[..., j])
+            wins.append(win)
+        hit = jnp.stack(wins, axis=-1).astype(x.dtype)
+        count = jnp.maximum(vsum(hit), 1.0)
+        return extremum(x), vsum(hit * t) / count
 
     return extremum
 
 
-_tied_max = _tied_extremum(jnp.maximum)
-_tied_min = _tied_extremum(jnp.minimum)
+_tied_max = _tied_extremum(jnp.maximum, jnp.greater_equal)
+_tied_min = _tied_extremum(jnp.minimum, jnp.less_equal)
 
 
 def vmax(x: Array, keepdims: bool = False) -> Array:
