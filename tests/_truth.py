@@ -157,12 +157,12 @@ def capsule(a, b, r, n=40000):
 
     def seg_dist(x):
         ba = b - a
-        s = np.clip(((x - a) @ ba) / (ba @ ba), 0, 1)
+        s = np.clip(((x - a) @ ba) / max(ba @ ba, 1e-300), 0, 1)  # a point if a == b
         return np.linalg.norm(x - a - s[:, None] * ba, axis=-1)
 
     # project each candidate radially onto the surface
     ba = b - a
-    s = np.clip(((cand - a) @ ba) / (ba @ ba), 0, 1)
+    s = np.clip(((cand - a) @ ba) / max(ba @ ba, 1e-300), 0, 1)
     foot = a + s[:, None] * ba
     dirs = cand - foot
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
@@ -170,7 +170,7 @@ def capsule(a, b, r, n=40000):
     if d == 2:
         # in 2D add an exact arc-length grid for a tight covering
         pts = np.concatenate([pts, circle(a, r, n)[0], circle(b, r, n)[0]])
-        perp = np.array([-ba[1], ba[0]]) / np.linalg.norm(ba)
+        perp = np.array([-ba[1], ba[0]]) / max(np.linalg.norm(ba), 1e-300)
         tt = _grid(n)[:, None]
         pts = np.concatenate([pts, a + tt * ba + r * perp, a + tt * ba - r * perp])
         pts = pts[seg_dist(pts) >= r - 1e-12]
