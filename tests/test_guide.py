@@ -1,4 +1,5 @@
-"""The geometry guide's shape and CSG blocks run unmodified and print the right numbers.
+"""The geometry guide's shape, CSG and molecular blocks run unmodified and print the right
+numbers.
 
 The guide lives in the shared specification beside the repository (`../shared/spec`); the test
 skips cleanly where that folder is absent (e.g. an installed wheel without the checkout).
@@ -11,6 +12,7 @@ import io
 import pathlib
 import re
 
+import jax.numpy as jnp
 import pytest
 
 GUIDE = pathlib.Path(__file__).resolve().parents[2] / "shared" / "spec" / "geometry-guide.md"
@@ -72,3 +74,30 @@ def test_guide_shape_blocks_print_correct_values():
         )
         == 0
     )
+
+
+@pytest.mark.skipif(not GUIDE.exists(), reason="shared guide not present beside the checkout")
+def test_guide_molecular_blocks_print_correct_values():
+    blocks = _blocks(GUIDE.read_text())
+    namespace: dict = {"__name__": "__main__"}
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        for name in [
+            "2D Basic Shapes",  # the guide's imports (jax, jnp) live in its first block
+            "Molecular System Definition",
+            "Periodic Systems and Crystal Structures",
+            "Molecular Exclusion Domains",
+        ]:
+            exec(compile(blocks[name], f"<guide: {name}>", "exec"), namespace)
+    text = out.getvalue()
+    assert "Number of atoms: 3" in text
+    d = namespace["water_molecule"].compute_distances()
+    oh = (0.7572**2 + 0.5865**2) ** 0.5  # O-H; H-H = 2 * 0.7572
+    assert abs(float(d[0, 1]) - oh) < 1e-6 and abs(float(d[1, 2]) - 1.5144) < 1e-6
+    assert "Unit cell volume: 125.0000" in text
+    wrapped = namespace["wrapped"]
+    assert wrapped.shape == (2, 3) and float(abs(wrapped - namespace["positions"]).max()) == 0
+    domain = namespace["computational_domain"]
+    # the water atoms are excluded, a point 3 units from all of them is in the domain
+    assert not bool(domain.contains(namespace["water_positions"]).any())
+    assert bool(domain.contains(namespace["water_positions"][0] + jnp.array([3.5, 0.0, 0.0])))

@@ -6,6 +6,7 @@ from ._base import (
     BoundarySample as BoundarySample,
 )
 from .csg import (
+    BallUnion as BallUnion,
     Difference as Difference,
     Intersection as Intersection,
     Posed as Posed,
@@ -24,6 +25,11 @@ from .csg import (
     smooth_union as smooth_union,
     translate as translate,
     union as union,
+)
+from .molecular import (
+    MolecularGeometry as MolecularGeometry,
+    PeriodicCell as PeriodicCell,
+    create_computational_domain_with_molecular_exclusion as create_computational_domain_with_molecular_exclusion,  # noqa: E501
 )
 from .shapes import (
     Box as Box,

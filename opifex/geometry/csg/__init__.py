@@ -1,5 +1,6 @@
 """Constructive solid geometry: sharp and smooth booleans, rigid motions, scaling."""
 
+from ._ball_union import BallUnion as BallUnion
 from ._boolean import (
     AbstractCSG as AbstractCSG,
     Difference as Difference,

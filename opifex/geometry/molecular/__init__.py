@@ -1,0 +1,17 @@
+"""Molecules, periodic cells and exclusion domains."""
+
+from ._cell import PeriodicCell as PeriodicCell
+from ._elements import (
+    ANGSTROM_TO_BOHR as ANGSTROM_TO_BOHR,
+    ATOMIC_MASSES as ATOMIC_MASSES,
+    COVALENT_RADII as COVALENT_RADII,
+    SYMBOLS as SYMBOLS,
+    VDW_RADII as VDW_RADII,
+    atomic_number as atomic_number,
+    atomic_numbers as atomic_numbers,
+)
+from ._exclusion import (
+    create_computational_domain_with_molecular_exclusion as create_computational_domain_with_molecular_exclusion,  # noqa: E501
+    element_radii as element_radii,
+)
+from ._molecule import MolecularGeometry as MolecularGeometry
