@@ -29,7 +29,9 @@ from .csg import (
 from .molecular import (
     MolecularGeometry as MolecularGeometry,
     PeriodicCell as PeriodicCell,
+    allocate_radius_graph as allocate_radius_graph,
     create_computational_domain_with_molecular_exclusion as create_computational_domain_with_molecular_exclusion,  # noqa: E501
+    radius_graph as radius_graph,
 )
 from .shapes import (
     Box as Box,

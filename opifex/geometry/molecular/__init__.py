@@ -15,3 +15,9 @@ from ._exclusion import (
     element_radii as element_radii,
 )
 from ._molecule import MolecularGeometry as MolecularGeometry
+from ._neighbors import (
+    NeighborSpec as NeighborSpec,
+    RadiusGraph as RadiusGraph,
+    allocate_radius_graph as allocate_radius_graph,
+    radius_graph as radius_graph,
+)

@@ -1,0 +1,265 @@
+"""Radius graphs (neighbour lists) with periodic images, for any cutoff and any cell.
+
+Two static-shape algorithms share one output format:
+
+- dense: every ordered pair times every lattice image that can be within the cutoff.  With
+  positions wrapped to fractional [0, 1), a pair's fractional offset lies in (-1, 1), and a
+  vector of length < c has |fractional component k| <= c / w_k (w_k the perpendicular width),
+  so the images |s_k| <= ceil(c / w_k) suffice: correct for cutoffs larger than the cell.
+- cells: atoms binned on a grid in fractional coordinates whose bins are at least `cutoff`
+  wide perpendicular to each face, so a neighbour is always in one of the 3^d adjacent bins
+  (exact for skewed cells by the same bound); O(N) work.  Used when every axis has >= 3 bins.
+
+`allocate_radius_graph` runs on the host with concrete inputs and sizes the static
+capacities; `radius_graph` (jittable with a given spec) fills them and reports overflow as
+data: `overflow` is True when the edges or a bin exceeded capacity, or when the positions or
+cell changed so much that the bins no longer cover the cutoff, and then the result is
+incomplete and must be reallocated.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
+
+from .._numerics import as_float_array, safe_norm
+from ._cell import PeriodicCell
+
+DENSE_MAX_ATOMS = 256
+
+
+class NeighborSpec(NamedTuple):
+    """Static sizes of a radius graph (hashable: pass it through jit as a static argument)."""
+
+    method: str  # "dense" or "cells"
+    capacity: int  # maximum number of edges
+    periodic: bool
+    images: tuple[int, ...] = ()  # dense: image range per axis
+    grid: tuple[int, ...] = ()  # cells: bins per axis
+    bin_capacity: int = 0
+
+
+class RadiusGraph(eqx.Module):
+    """Directed edges i -> j with |x_j + shift @ L - x_i| < cutoff (i != j or shift != 0).
+
+    Arrays have static length `capacity`; entries with `mask == False` are padding (sender
+    and receiver 0).  `displacements = x_j + shift @ L - x_i` and `distances` are
+    differentiable in the positions and the lattice; `shifts` are integer image offsets with
+    respect to the positions as given (not wrapped).
+    """
+
+    senders: Int[Array, " capacity"]
+    receivers: Int[Array, " capacity"]
+    shifts: Int[Array, "capacity d"]
+    displacements: Float[Array, "capacity d"]
+    distances: Float[Array, " capacity"]
+    mask: Bool[Array, " capacity"]
+    n_edges: Int[Array, ""]
+    overflow: Bool[Array, ""]
+
+
+def _frame(positions, cell, cutoff):
+    """Lattice, origin and fractional coordinates (open systems use their bounding box)."""
+    if cell is not None:
+        lattice = cell.lattice_vectors
+        frac = cell.to_fractional(positions)
+        return lattice, jnp.zeros(positions.shape[-1], positions.dtype), frac
+    lo = jnp.min(positions, axis=0)
+    extent = jnp.max(positions, axis=0) - lo
+    # pad so the largest coordinate is strictly inside, and never thinner than the cutoff
+    extent = jnp.maximum(extent * (1 + 1e-9) + 1e-12, cutoff)
+    lattice = jnp.diag(extent)
+    return lattice, lo, (positions - lo[None, :]) / extent[None, :]
+
+
+def _perpendicular_widths(lattice):
+    return 1.0 / safe_norm(jnp.linalg.inv(lattice).T)
+
+
+def _compact(capacity, valid, senders, receivers, shifts):
+    """Write the valid candidates, in order, into `capacity` slots."""
+    senders, receivers = senders.astype(jnp.int32), receivers.astype(jnp.int32)
+    slot = jnp.cumsum(valid.astype(jnp.int32)) - 1
+    slot = jnp.where(valid & (slot < capacity), slot, capacity)
+    out_s = jnp.zeros(capacity, jnp.int32).at[slot].set(senders, mode="drop")
+    out_r = jnp.zeros(capacity, jnp.int32).at[slot].set(receivers, mode="drop")
+    out_k = jnp.zeros((capacity, shifts.shape[-1]), jnp.int32).at[slot].set(shifts, mode="drop")
+    n_edges = jnp.sum(valid.astype(jnp.int32))
+    return out_s, out_r, out_k, n_edges
+
+
+def _dense_candidates(spec, wrapped, lattice, cutoff):
+    n, d = wrapped.shape
+    rng = [range(-k, k + 1) for k in spec.images] if spec.periodic else [range(1)] * d
+    shifts = jnp.asarray(list(itertools.product(*rng)), jnp.int32)  # (S, d)
+    offsets = shifts.astype(wrapped.dtype) @ lattice
+    disp = (wrapped[None, :, None, :] - wrapped[:, None, None, :]) + offsets[None, None]
+    dist = safe_norm(disp)  # (n, n, S)
+    i = jnp.broadcast_to(jnp.arange(n)[:, None, None], dist.shape)
+    j = jnp.broadcast_to(jnp.arange(n)[None, :, None], dist.shape)
+    self_image = (i == j) & jnp.all(shifts == 0, axis=-1)[None, None, :]
+    valid = (dist < cutoff) & ~self_image
+    k = jnp.broadcast_to(shifts[None, None], (*dist.shape, d))
+    return valid.ravel(), i.ravel(), j.ravel(), k.reshape(-1, d), jnp.asarray(False)
+
+
+def _cell_candidates(spec, wrapped_frac, wrapped, lattice, cutoff):
+    n, d = wrapped.shape
+    grid = jnp.asarray(spec.grid, jnp.int32)
+    n_bins = math.prod(spec.grid)
+    strides = jnp.asarray([math.prod(spec.grid[k + 1 :]) for k in range(d)], jnp.int32)
+    cell_of = jnp.floor(wrapped_frac * grid[None, :]).astype(jnp.int32)
+    cell_of = jnp.clip(cell_of, 0, grid[None, :] - 1)
+    bin_id = jnp.sum(cell_of * strides[None, :], axis=-1)
+    order = jnp.argsort(bin_id)
+    sorted_bins = bin_id[order]
+    start = jnp.searchsorted(sorted_bins, jnp.arange(n_bins), side="left")
+    rank = jnp.arange(n) - start[sorted_bins]
+    table = jnp.full((n_bins, spec.bin_capacity), -1, jnp.int32)
+    table = table.at[sorted_bins, rank].set(order.astype(jnp.int32), mode="drop")
+    bin_overflow = jnp.any(rank >= spec.bin_capacity)
+
+    offsets = jnp.asarray(list(itertools.product((-1, 0, 1), repeat=d)), jnp.int32)  # (3^d, d)
+
+    def one_atom(i):
+        nb = cell_of[i][None, :] + offsets
+        if spec.periodic:
+            shift = jnp.floor_divide(nb, grid[None, :])
+            nb_ok = jnp.ones(nb.shape[0], bool)
+            nb = nb - shift * grid[None, :]
+        else:
+            shift = jnp.zeros_like(nb)
+            nb_ok = jnp.all((nb >= 0) & (nb < grid[None, :]), axis=-1)
+            nb = jnp.clip(nb, 0, grid[None, :] - 1)
+        j = table[jnp.sum(nb * strides[None, :], axis=-1)]  # (3^d, B)
+        shift = jnp.broadcast_to(shift[:, None, :], (*j.shape, d))
+        pos_j = wrapped[jnp.maximum(j, 0)] + shift.astype(wrapped.dtype) @ lattice
+        dist = safe_norm(pos_j - wrapped[i][None, None, :])
+        self_image = (j == i) & jnp.all(shift == 0, axis=-1)
+        valid = nb_ok[:, None] & (j >= 0) & ~self_image & (dist < cutoff)
+        return valid.ravel(), jnp.full(valid.size, i), j.ravel(), shift.reshape(-1, d)
+
+    valid, i, j, k = jax.vmap(one_atom)(jnp.arange(n))
+    # the bins must stay at least `cutoff` wide; otherwise neighbours can be missed
+    too_thin = jnp.any(_perpendicular_widths(lattice) / grid.astype(lattice.dtype) < cutoff)
+    return valid.ravel(), i.ravel(), j.ravel(), k.reshape(-1, d), bin_overflow | too_thin
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _update(spec: NeighborSpec, positions, cutoff, lattice_or_none):
+    cell = None if lattice_or_none is None else PeriodicCell(lattice_or_none)
+    lattice, origin, frac = _frame(jax.lax.stop_gradient(positions), cell, cutoff)
+    floor = jnp.floor(frac) if spec.periodic else jnp.zeros_like(frac)
+    wrapped_frac = frac - floor
+    wrapped = origin[None, :] + wrapped_frac @ lattice
+    if spec.method == "dense":
+        valid, i, j, k, extra = _dense_candidates(spec, wrapped, lattice, cutoff)
+    else:
+        valid, i, j, k, extra = _cell_candidates(spec, wrapped_frac, wrapped, lattice, cutoff)
+    senders, receivers, shifts, n_edges = _compact(spec.capacity, valid, i, j, k)
+    # shifts relative to the caller's (unwrapped) positions: x = wrapped + floor @ L
+    unwrap = floor.astype(jnp.int32)
+    shifts = shifts + unwrap[senders] - unwrap[receivers]
+    mask = jnp.arange(spec.capacity) < jnp.minimum(n_edges, spec.capacity)
+    shifts = jnp.where(mask[:, None], shifts, 0)
+    disp = positions[receivers] - positions[senders]
+    if cell is not None:  # the live lattice, so displacements are differentiable in it
+        disp = disp + shifts.astype(positions.dtype) @ lattice_or_none
+    disp = jnp.where(mask[:, None], disp, 0.0)
+    dist = jnp.where(mask, safe_norm(disp), 0.0)
+    overflow = (n_edges > spec.capacity) | extra
+    return RadiusGraph(senders, receivers, shifts, disp, dist, mask, n_edges, overflow)
+
+
+def _check_inputs(positions, cutoff, cell):
+    positions = as_float_array(positions)
+    if positions.ndim != 2 or positions.shape[1] not in (2, 3) or positions.shape[0] < 1:
+        raise ValueError(
+            f"positions must have shape (n, 3) or (n, 2), got shape {tuple(positions.shape)}"
+        )
+    if cell is not None and not isinstance(cell, PeriodicCell):
+        raise ValueError(f"cell must be a PeriodicCell or None, got {type(cell).__name__}")
+    if cell is not None and cell.dim != positions.shape[1]:
+        raise ValueError(f"cell is {cell.dim}D but positions are {positions.shape[1]}D")
+    return positions
+
+
+def allocate_radius_graph(
+    positions: Float[ArrayLike, "n d"],
+    cutoff: float,
+    *,
+    cell: PeriodicCell | None = None,
+    method: str = "auto",
+    capacity_factor: float = 1.25,
+) -> NeighborSpec:
+    """Size a radius graph on the host from concrete inputs (numpy work; not jittable).
+
+    `capacity_factor` leaves room for the graph to grow as positions move before
+    reallocation is needed; `method` is "dense", "cells" or "auto" (cells when there are
+    more than 256 atoms and at least 3 bins per axis).
+    """
+    positions = _check_inputs(positions, cutoff, cell)
+    cutoff = float(cutoff)
+    if not cutoff > 0:
+        raise ValueError(f"cutoff must be positive, got {cutoff}")
+    if method not in ("auto", "dense", "cells"):
+        raise ValueError(f"method must be 'auto', 'dense' or 'cells', got {method!r}")
+    n = positions.shape[0]
+    periodic = cell is not None
+    lattice, _, frac = _frame(positions, cell, cutoff)
+    widths = np.asarray(_perpendicular_widths(lattice))
+    grid = tuple(int(g) for g in np.maximum(np.floor(widths / cutoff), 1))
+    cells_ok = all(g >= 3 for g in grid) if periodic else True
+    if method == "cells" and not cells_ok:
+        raise ValueError(
+            "method='cells' needs at least 3 bins per axis: the cutoff must be below a third "
+            f"of every perpendicular cell width {widths.round(6).tolist()}; use 'dense'"
+        )
+    use_cells = method == "cells" or (method == "auto" and cells_ok and n > DENSE_MAX_ATOMS)
+    images = tuple(math.ceil(cutoff / w) for w in widths) if periodic else ()
+    if use_cells:
+        f = np.asarray(frac)
+        f = f - np.floor(f) if periodic else f
+        bins = np.clip(np.floor(f * np.asarray(grid)).astype(int), 0, np.asarray(grid) - 1)
+        occupancy = np.bincount(np.ravel_multi_index(bins.T, grid), minlength=math.prod(grid))
+        bin_capacity = max(1, math.ceil(occupancy.max() * capacity_factor))
+        spec = NeighborSpec("cells", 1, periodic, images, grid, bin_capacity)
+    else:
+        spec = NeighborSpec("dense", 1, periodic, images, grid, 0)
+    lattice_arg = None if cell is None else cell.lattice_vectors
+    count = int(_update(spec, positions, cutoff, lattice_arg).n_edges)
+    capacity = max(1, math.ceil(count * capacity_factor))
+    return spec._replace(capacity=capacity)
+
+
+def radius_graph(
+    positions: Float[ArrayLike, "n d"],
+    cutoff: float,
+    *,
+    cell: PeriodicCell | None = None,
+    spec: NeighborSpec | None = None,
+    method: str = "auto",
+) -> RadiusGraph:
+    """Every ordered pair (i, j, image) closer than `cutoff`, with shifts and displacements.
+
+    Without `spec`, sizes are allocated on the host from the concrete inputs (exact
+    capacity); pass a `spec` from `allocate_radius_graph` to call it under `jit` and check
+    `overflow` (reallocate when it is True).
+    """
+    positions = _check_inputs(positions, cutoff, cell)
+    if spec is None:
+        spec = allocate_radius_graph(
+            positions, cutoff, cell=cell, method=method, capacity_factor=1.0
+        )
+    if spec.periodic != (cell is not None):
+        raise ValueError("spec was allocated for a different periodicity than `cell`")
+    lattice = None if cell is None else cell.lattice_vectors
+    return _update(spec, positions, jnp.asarray(cutoff, positions.dtype), lattice)
