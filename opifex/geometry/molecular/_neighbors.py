@@ -31,6 +31,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._numerics import as_float_array, safe_norm
+from .._validation import is_traced
 from ._cell import PeriodicCell
 
 DENSE_MAX_ATOMS = 256
@@ -256,6 +257,13 @@ def radius_graph(
     """
     positions = _check_inputs(positions, cutoff, cell)
     if spec is None:
+        traced = [is_traced(positions)] + ([is_traced(cell.lattice_vectors)] if cell else [])
+        if any(traced):
+            raise ValueError(
+                "radius_graph on traced inputs (inside jit, grad or vmap) needs "
+                "spec=allocate_radius_graph(...) computed beforehand on concrete values: the "
+                "edge capacity is a static size chosen on the host"
+            )
         spec = allocate_radius_graph(
             positions, cutoff, cell=cell, method=method, capacity_factor=1.0
         )

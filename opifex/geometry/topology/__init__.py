@@ -1,0 +1,3 @@
+"""Graph and simplicial topology."""
+
+from ._graph import GraphTopology as GraphTopology
