@@ -153,6 +153,16 @@ def test_wrapping_is_idempotent_and_lattice_equivalent():
     np.testing.assert_allclose(cell.wrap_coordinates(w), w, atol=1e-12)
     shift = np.asarray(cell.to_fractional(x - w))
     np.testing.assert_allclose(shift, np.round(shift), atol=1e-9)
+    # points exactly on faces of a skewed (fcc) cell stay put under repeated wrapping
+    fcc = PeriodicCell(jnp.array([[0.0, 1.8, 1.8], [1.8, 0.0, 1.8], [1.8, 1.8, 0.0]]))
+    on_faces = fcc.to_cartesian(
+        jnp.asarray(np.random.default_rng(5).integers(0, 3, (2000, 3)) * 0.5)
+    )
+    once = fcc.wrap_coordinates(on_faces)
+    np.testing.assert_allclose(fcc.wrap_coordinates(once), once, atol=1e-12)
+    np.testing.assert_allclose(
+        fcc.wrap_coordinates(jnp.array([1.8, 0.9, 0.9])), [1.8, 0.9, 0.9], atol=1e-12
+    )
     # boundary case: a point a hair below a face wraps inside, never to fractional 1.0
     tiny = cell.to_cartesian(jnp.array([-1e-17, 0.5, 0.5]))
     assert float(cell.to_fractional(cell.wrap_coordinates(tiny))[0]) < 1.0

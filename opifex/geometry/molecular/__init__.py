@@ -14,6 +14,14 @@ from ._exclusion import (
     create_computational_domain_with_molecular_exclusion as create_computational_domain_with_molecular_exclusion,  # noqa: E501
     element_radii as element_radii,
 )
+from ._io import (
+    from_ase as from_ase,
+    read_xyz as read_xyz,
+    read_xyz_frames as read_xyz_frames,
+    read_xyz_text as read_xyz_text,
+    to_ase as to_ase,
+    write_xyz as write_xyz,
+)
 from ._molecule import MolecularGeometry as MolecularGeometry
 from ._neighbors import (
     NeighborSpec as NeighborSpec,

@@ -83,8 +83,13 @@ class PeriodicCell(eqx.Module):
     def wrap_coordinates(self, x: Float[ArrayLike, "... d"]) -> Float[Array, "... d"]:
         """Map points into the cell: fractional coordinates in [0, 1).  Idempotent."""
         f = self.to_fractional(x)
+        # Snap to the nearest integer within a few ulps first: a point on a face comes back
+        # from to_fractional as -5e-17 or 1 - 1e-16, which would otherwise wrap to the
+        # opposite face and back on every call (not idempotent).
+        nearest = jnp.round(f)
+        tol = 16 * jnp.finfo(f.dtype).eps * jnp.maximum(1.0, jnp.abs(f))
+        f = jnp.where(jnp.abs(f - nearest) <= tol, nearest, f)
         f = f - jnp.floor(f)
-        f = jnp.where(f >= 1.0, f - 1.0, f)  # -1e-17 mod 1 rounds to exactly 1.0
         return self.to_cartesian(f)
 
     def minimum_image(self, displacement: Float[ArrayLike, "... d"]) -> Float[Array, "... d"]:
