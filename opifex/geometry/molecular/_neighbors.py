@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
-from .._numerics import as_float_array, safe_norm
+from .._numerics import as_float_array, safe_norm, vsum
 from .._validation import is_traced
 from ._cell import PeriodicCell
 
@@ -112,7 +112,15 @@ def _dense_candidates(spec, wrapped, lattice, cutoff):
     return valid.ravel(), i.ravel(), j.ravel(), k.reshape(-1, d), jnp.asarray(False)
 
 
-def _cell_candidates(spec, wrapped_frac, wrapped, lattice, cutoff):
+def _cell_edges(spec, wrapped_frac, wrapped, lattice, cutoff):
+    """Cell-list edges: a validity mask over (atom, neighbour bin, slot) candidates, then
+    only the kept ones are decoded.
+
+    Per candidate the work is a gather and a squared distance; no index arrays are
+    materialised for the ~20x more candidates than edges.  Compaction finds the candidate of
+    each output slot by binary search in the running count (a gather), which on CPU is
+    several times cheaper than scattering every candidate.
+    """
     n, d = wrapped.shape
     grid = jnp.asarray(spec.grid, jnp.int32)
     n_bins = math.prod(spec.grid)
@@ -129,29 +137,42 @@ def _cell_candidates(spec, wrapped_frac, wrapped, lattice, cutoff):
     bin_overflow = jnp.any(rank >= spec.bin_capacity)
 
     offsets = jnp.asarray(list(itertools.product((-1, 0, 1), repeat=d)), jnp.int32)  # (3^d, d)
+    nb = cell_of[:, None, :] + offsets[None, :, :]  # (n, 3^d, d)
+    if spec.periodic:
+        shift = jnp.floor_divide(nb, grid[None, None, :])
+        nb_ok = jnp.ones(nb.shape[:2], bool)
+        nb = nb - shift * grid[None, None, :]
+    else:
+        shift = jnp.zeros_like(nb)
+        nb_ok = jnp.all((nb >= 0) & (nb < grid[None, None, :]), axis=-1)
+        nb = jnp.clip(nb, 0, grid[None, None, :] - 1)
+    nb_bin = jnp.sum(nb * strides[None, None, :], axis=-1)  # (n, 3^d)
+    shift_cart = shift.astype(wrapped.dtype) @ lattice  # (n, 3^d, d)
+    cut2 = cutoff * cutoff
+    # positions laid out by bin (empty slots at +inf, so they are never within the cutoff):
+    # each neighbour bin is then one contiguous block instead of B scattered gathers
+    pos_table = jnp.where((table >= 0)[..., None], wrapped[jnp.maximum(table, 0)], jnp.inf)
 
-    def one_atom(i):
-        nb = cell_of[i][None, :] + offsets
-        if spec.periodic:
-            shift = jnp.floor_divide(nb, grid[None, :])
-            nb_ok = jnp.ones(nb.shape[0], bool)
-            nb = nb - shift * grid[None, :]
-        else:
-            shift = jnp.zeros_like(nb)
-            nb_ok = jnp.all((nb >= 0) & (nb < grid[None, :]), axis=-1)
-            nb = jnp.clip(nb, 0, grid[None, :] - 1)
-        j = table[jnp.sum(nb * strides[None, :], axis=-1)]  # (3^d, B)
-        shift = jnp.broadcast_to(shift[:, None, :], (*j.shape, d))
-        pos_j = wrapped[jnp.maximum(j, 0)] + shift.astype(wrapped.dtype) @ lattice
-        dist = safe_norm(pos_j - wrapped[i][None, None, :])
-        self_image = (j == i) & jnp.all(shift == 0, axis=-1)
-        valid = nb_ok[:, None] & (j >= 0) & ~self_image & (dist < cutoff)
-        return valid.ravel(), jnp.full(valid.size, i), j.ravel(), shift.reshape(-1, d)
+    def atom_mask(i):
+        j = table[nb_bin[i]]  # (3^d, B)
+        rel = pos_table[nb_bin[i]] + (shift_cart[i] - wrapped[i][None, :])[:, None, :]
+        r2 = vsum(rel * rel)
+        self_image = (j == i) & jnp.all(shift[i] == 0, axis=-1)[:, None]
+        return nb_ok[i][:, None] & ~self_image & (r2 < cut2)
 
-    valid, i, j, k = jax.vmap(one_atom)(jnp.arange(n))
+    valid = jax.vmap(atom_mask)(jnp.arange(n)).ravel()  # (n * 3^d * B,)
+    running = jnp.cumsum(valid.astype(jnp.int32))
+    n_edges = running[-1]
+    pick = jnp.searchsorted(running, jnp.arange(1, spec.capacity + 1, dtype=jnp.int32))
+    pick = jnp.minimum(pick, valid.shape[0] - 1)
+    per_atom = offsets.shape[0] * spec.bin_capacity
+    senders = (pick // per_atom).astype(jnp.int32)
+    offset_id = (pick % per_atom) // spec.bin_capacity
+    receivers = table[nb_bin[senders, offset_id], pick % spec.bin_capacity]
+    shifts = shift[senders, offset_id]
     # the bins must stay at least `cutoff` wide; otherwise neighbours can be missed
     too_thin = jnp.any(_perpendicular_widths(lattice) / grid.astype(lattice.dtype) < cutoff)
-    return valid.ravel(), i.ravel(), j.ravel(), k.reshape(-1, d), bin_overflow | too_thin
+    return senders, jnp.maximum(receivers, 0), shifts, n_edges, bin_overflow | too_thin
 
 
 @functools.partial(jax.jit, static_argnums=0)
@@ -163,9 +184,11 @@ def _update(spec: NeighborSpec, positions, cutoff, lattice_or_none):
     wrapped = origin[None, :] + wrapped_frac @ lattice
     if spec.method == "dense":
         valid, i, j, k, extra = _dense_candidates(spec, wrapped, lattice, cutoff)
+        senders, receivers, shifts, n_edges = _compact(spec.capacity, valid, i, j, k)
     else:
-        valid, i, j, k, extra = _cell_candidates(spec, wrapped_frac, wrapped, lattice, cutoff)
-    senders, receivers, shifts, n_edges = _compact(spec.capacity, valid, i, j, k)
+        senders, receivers, shifts, n_edges, extra = _cell_edges(
+            spec, wrapped_frac, wrapped, lattice, cutoff
+        )
     # shifts relative to the caller's (unwrapped) positions: x = wrapped + floor @ L
     unwrap = floor.astype(jnp.int32)
     shifts = shifts + unwrap[senders] - unwrap[receivers]
