@@ -139,7 +139,7 @@ def test_no_suggestion_for_unrelated_symbol():
 def test_non_string_symbol_rejected():
     with pytest.raises(ValueError, match="unknown element symbol 6"):
         atomic_number(6)  # type: ignore[arg-type]
-    with pytest.raises(TypeError):
+    with pytest.raises(ValueError, match="not the string 'CO'"):
         atomic_numbers("CO")  # type: ignore[arg-type]
 
 

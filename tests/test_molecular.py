@@ -269,3 +269,15 @@ def test_exclusion_bad_input():
         create_computational_domain_with_molecular_exclusion(water(), jnp.ones(3), jnp.ones(2))
     with pytest.raises(ValueError, match="kind must be"):
         element_radii(water(), "ionic")
+
+
+def test_traced_singular_lattice_fails_at_run_time_and_charges_are_floats():
+    @jax.jit
+    def volume(lat):
+        return PeriodicCell(lat).volume
+
+    np.testing.assert_allclose(volume(2.0 * jnp.eye(3)), 8.0)
+    with pytest.raises(Exception, match="singular"):
+        jax.block_until_ready(volume(jnp.zeros((3, 3))))
+    m = MolecularGeometry(["O", "H", "H"], WATER, charges=[-1, 0, 1])
+    assert jnp.issubdtype(m.charges.dtype, jnp.floating)

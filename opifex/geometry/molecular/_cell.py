@@ -18,6 +18,19 @@ from .._numerics import as_float_array, safe_norm
 from .._validation import is_traced
 
 
+def _as_lattice(x: ArrayLike) -> Array:
+    lat = as_float_array(x)
+    if is_traced(lat) and lat.ndim == 2 and lat.shape[0] == lat.shape[1]:
+        # concrete lattices get a ValueError in __check_init__; traced ones fail at run time
+        scale = jnp.prod(safe_norm(lat))
+        lat = eqx.error_if(
+            lat,
+            ~(jnp.abs(jnp.linalg.det(lat)) > 1e-10 * scale),
+            "PeriodicCell lattice_vectors are singular (the cell has zero volume)",
+        )
+    return lat
+
+
 class PeriodicCell(eqx.Module):
     """A periodic cell spanned by the rows of `lattice_vectors` (shape (d, d), d = 2 or 3).
 
@@ -26,7 +39,7 @@ class PeriodicCell(eqx.Module):
     lattices (zero volume, or not finite) raise `ValueError` at construction.
     """
 
-    lattice_vectors: Float[Array, "d d"] = eqx.field(converter=as_float_array)
+    lattice_vectors: Float[Array, "d d"] = eqx.field(converter=_as_lattice)
 
     def __check_init__(self):
         shape = jnp.shape(self.lattice_vectors)

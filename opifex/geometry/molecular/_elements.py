@@ -174,7 +174,9 @@ def atomic_numbers(symbols: Iterable[str]) -> np.ndarray:
     the first unknown symbol and its position in the sequence.
     """
     if isinstance(symbols, str):
-        raise TypeError(f"atomic_numbers expects a sequence of symbols, not the string {symbols!r}")
+        raise ValueError(
+            f"atomic_numbers expects a sequence of symbols, not the string {symbols!r}"
+        )
     out = []
     for i, s in enumerate(symbols):
         z = _Z_OF.get(s) if isinstance(s, str) else None

@@ -27,6 +27,10 @@ def _as_symbols(symbols: Sequence[str]) -> tuple[str, ...]:
     return out
 
 
+def _as_optional_float(x):
+    return None if x is None else as_float_array(x)
+
+
 class MolecularGeometry(eqx.Module):
     """A set of atoms: `atomic_symbols` (static, case-exact) and `positions` (n, 3).
 
@@ -37,7 +41,7 @@ class MolecularGeometry(eqx.Module):
 
     atomic_symbols: tuple[str, ...] = eqx.field(static=True, converter=_as_symbols)
     positions: Float[Array, "n 3"] = eqx.field(converter=as_float_array)
-    charges: Float[Array, " n"] | None = eqx.field(default=None)
+    charges: Float[Array, " n"] | None = eqx.field(default=None, converter=_as_optional_float)
 
     def __check_init__(self):
         n = len(self.atomic_symbols)
