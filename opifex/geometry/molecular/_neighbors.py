@@ -8,7 +8,8 @@ Two static-shape algorithms share one output format:
   so the images |s_k| <= ceil(c / w_k) suffice: correct for cutoffs larger than the cell.
 - cells: atoms binned on a grid in fractional coordinates whose bins are at least `cutoff`
   wide perpendicular to each face, so a neighbour is always in one of the 3^d adjacent bins
-  (exact for skewed cells by the same bound); O(N) work.  Used when every axis has >= 3 bins.
+  (exact for skewed cells by the same bound); O(N) work.  Only half the neighbour bins are
+  searched and each pair is emitted in both directions.  Used when every axis has >= 3 bins.
 
 `allocate_radius_graph` runs on the host with concrete inputs and sizes the static
 capacities; `radius_graph` (jittable with a given spec) fills them and reports overflow as
@@ -136,8 +137,14 @@ def _cell_edges(spec, wrapped_frac, wrapped, lattice, cutoff):
     table = table.at[sorted_bins, rank].set(order.astype(jnp.int32), mode="drop")
     bin_overflow = jnp.any(rank >= spec.bin_capacity)
 
-    offsets = jnp.asarray(list(itertools.product((-1, 0, 1), repeat=d)), jnp.int32)  # (3^d, d)
-    nb = cell_of[:, None, :] + offsets[None, :, :]  # (n, 3^d, d)
+    # Half shell: the own bin plus the lexicographically positive half of the neighbours
+    # (13 of 26 in 3D).  With >= 3 bins per axis (or no wrapping) bin b + o and b - o are
+    # distinct, so every unordered pair {i, j + image} is found exactly once: from i when j's
+    # bin is at a positive offset, and within the own bin only as i < j.  Each pair is then
+    # emitted in both directions with opposite shifts, halving the candidate pass.
+    half = [o for o in itertools.product((-1, 0, 1), repeat=d) if o > (0,) * d]
+    offsets = jnp.asarray([(0,) * d, *half], jnp.int32)  # (1 + (3^d - 1) / 2, d)
+    nb = cell_of[:, None, :] + offsets[None, :, :]
     if spec.periodic:
         shift = jnp.floor_divide(nb, grid[None, None, :])
         nb_ok = jnp.ones(nb.shape[:2], bool)
@@ -146,33 +153,40 @@ def _cell_edges(spec, wrapped_frac, wrapped, lattice, cutoff):
         shift = jnp.zeros_like(nb)
         nb_ok = jnp.all((nb >= 0) & (nb < grid[None, None, :]), axis=-1)
         nb = jnp.clip(nb, 0, grid[None, None, :] - 1)
-    nb_bin = jnp.sum(nb * strides[None, None, :], axis=-1)  # (n, 3^d)
-    shift_cart = shift.astype(wrapped.dtype) @ lattice  # (n, 3^d, d)
+    nb_bin = jnp.sum(nb * strides[None, None, :], axis=-1)  # (n, n_offsets)
+    shift_cart = shift.astype(wrapped.dtype) @ lattice  # (n, n_offsets, d)
     cut2 = cutoff * cutoff
+    own_bin = (jnp.arange(offsets.shape[0]) == 0)[:, None]
     # positions laid out by bin (empty slots at +inf, so they are never within the cutoff):
     # each neighbour bin is then one contiguous block instead of B scattered gathers
     pos_table = jnp.where((table >= 0)[..., None], wrapped[jnp.maximum(table, 0)], jnp.inf)
 
     def atom_mask(i):
-        j = table[nb_bin[i]]  # (3^d, B)
+        j = table[nb_bin[i]]  # (n_offsets, B)
         rel = pos_table[nb_bin[i]] + (shift_cart[i] - wrapped[i][None, :])[:, None, :]
         r2 = vsum(rel * rel)
-        self_image = (j == i) & jnp.all(shift[i] == 0, axis=-1)[:, None]
-        return nb_ok[i][:, None] & ~self_image & (r2 < cut2)
+        once = ~own_bin | (j > i)
+        return nb_ok[i][:, None] & once & (r2 < cut2)
 
-    valid = jax.vmap(atom_mask)(jnp.arange(n)).ravel()  # (n * 3^d * B,)
+    valid = jax.vmap(atom_mask)(jnp.arange(n)).ravel()  # (n * n_offsets * B,)
     running = jnp.cumsum(valid.astype(jnp.int32))
-    n_edges = running[-1]
-    pick = jnp.searchsorted(running, jnp.arange(1, spec.capacity + 1, dtype=jnp.int32))
+    n_pairs = running[-1]
+    n_pick = (spec.capacity + 1) // 2
+    pick = jnp.searchsorted(running, jnp.arange(1, n_pick + 1, dtype=jnp.int32))
     pick = jnp.minimum(pick, valid.shape[0] - 1)
     per_atom = offsets.shape[0] * spec.bin_capacity
-    senders = (pick // per_atom).astype(jnp.int32)
+    first = (pick // per_atom).astype(jnp.int32)
     offset_id = (pick % per_atom) // spec.bin_capacity
-    receivers = table[nb_bin[senders, offset_id], pick % spec.bin_capacity]
-    shifts = shift[senders, offset_id]
+    second = jnp.maximum(table[nb_bin[first, offset_id], pick % spec.bin_capacity], 0)
+    k = shift[first, offset_id]
+    # interleave i -> j (shift k) and j -> i (shift -k) so real edges stay a prefix
+    senders = jnp.stack([first, second], axis=1).ravel()[: spec.capacity]
+    receivers = jnp.stack([second, first], axis=1).ravel()[: spec.capacity]
+    shifts = jnp.stack([k, -k], axis=1).reshape(-1, d)[: spec.capacity]
+    n_edges = 2 * n_pairs
     # the bins must stay at least `cutoff` wide; otherwise neighbours can be missed
     too_thin = jnp.any(_perpendicular_widths(lattice) / grid.astype(lattice.dtype) < cutoff)
-    return senders, jnp.maximum(receivers, 0), shifts, n_edges, bin_overflow | too_thin
+    return senders, receivers, shifts, n_edges, bin_overflow | too_thin
 
 
 @functools.partial(jax.jit, static_argnums=0)
