@@ -3,6 +3,7 @@ against closed forms and printed as a short report."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 
@@ -10,11 +11,27 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from opifex.geometry import Circle, Rectangle, difference
+from opifex.geometry import (
+    Circle,
+    MolecularGeometry,
+    PeriodicCell,
+    Rectangle,
+    create_computational_domain_with_molecular_exclusion,
+    difference,
+    radius_graph,
+)
 
 
 def _row(label: str, ours: float, truth: float) -> str:
     return f"  {label:<46s} {ours:>12.6f} {truth:>12.6f} {abs(ours - truth):>10.2e}"
+
+
+def _count_pairs(pos: np.ndarray, lattice: np.ndarray, cutoff: float, reach: int = 4) -> int:
+    """Brute force over all images within `reach` cells: the truth for the radius graph."""
+    shifts = np.array(list(itertools.product(range(-reach, reach + 1), repeat=3))) @ lattice
+    d = pos[None, :, None, :] - pos[:, None, None, :] + shifts[None, None]
+    r = np.linalg.norm(d, axis=-1)
+    return int(np.sum(r < cutoff) - np.sum(r == 0))
 
 
 def run_demo(n_points: int = 100_000, seed: int = 0) -> int:
@@ -61,6 +78,33 @@ def run_demo(n_points: int = 100_000, seed: int = 0) -> int:
     x = slotted.sample_interior(n_points, key)
     print(
         _row("slotted annulus: interior points inside", float(jnp.mean(slotted.contains(x))), 1.0)
+    )
+
+    water = MolecularGeometry(
+        ["O", "H", "H"],
+        jnp.array([[0.0, 0.0, 0.1173], [0.0, 0.7572, -0.4692], [0.0, -0.7572, -0.4692]]),
+    )
+    print(
+        _row(
+            "water: O-H distance",
+            float(water.compute_distances()[0, 1]),
+            math.hypot(0.7572, 0.5865),
+        )
+    )
+    domain = create_computational_domain_with_molecular_exclusion(
+        water, jnp.array([10.0, 10.0, 10.0]), exclusion_radius=2.0, buffer_zone=1.0
+    )
+    # 3 from O along x: 1 from O's sphere, 1.15 from the H spheres, 2 from the x = 5 wall
+    probe = water.positions[0] + jnp.array([3.0, 0.0, 0.0])
+    print(_row("exclusion domain: distance 3 from O (inside)", float(domain.distance(probe)), -1.0))
+    cell = PeriodicCell(jnp.array([[4.0, 0.0, 0.0], [2.5, 4.0, 0.0], [1.0, 1.5, 3.5]]))
+    atoms = jax.random.uniform(key, (12, 3)) @ cell.lattice_vectors
+    graph = radius_graph(atoms, 5.0, cell=cell)  # cutoff beyond the skewed cell's widths
+    brute = _count_pairs(np.asarray(atoms), np.asarray(cell.lattice_vectors), 5.0)
+    print(
+        _row(
+            "skewed cell, cutoff 5: directed pairs (all images)", float(graph.n_edges), float(brute)
+        )
     )
 
     pts = jax.random.uniform(key, (1_000_000, 2), minval=-2.5, maxval=2.5)
