@@ -27,8 +27,12 @@ def so3_exp(rotvec: Float[Array, "3"]) -> Float[Array, "3 3"]:
 
     R = I + a K + b K^2 with a = sin(t)/t and b = (1 - cos t)/t^2 (Barfoot, "State Estimation
     for Robotics", 2017, eq. 7.14); `rotation_coefficients` switches to their Taylor series
-    near t = 0 so value and gradient are finite at the identity.
+    near t = 0 so value and gradient are finite at the identity.  With K^2 = w w^T - t^2 I this
+    is (1 - b t^2) I + a K + b w w^T, written elementwise: a batched 3x3 matmul is several
+    times slower than the equivalent broadcasts on CPU.
     """
-    a, b, _ = rotation_coefficients(jnp.dot(rotvec, rotvec))
-    k = hat3(rotvec)
-    return jnp.eye(3, dtype=rotvec.dtype) + a * k + b * (k @ k)
+    theta_sq = jnp.dot(rotvec, rotvec)
+    a, b, _ = rotation_coefficients(theta_sq)
+    eye = jnp.eye(3, dtype=rotvec.dtype)
+    outer = rotvec[:, None] * rotvec[None, :]
+    return (1.0 - b * theta_sq) * eye + a * hat3(rotvec) + b * outer

@@ -46,15 +46,18 @@ def _quaternion_from_matrix(r: Float[Array, "3 3"]) -> Float[Array, "4"]:
     best = jnp.argmax(args)
     d21, d02, d10 = r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]
     s01, s02, s12 = r[0, 1] + r[1, 0], r[0, 2] + r[2, 0], r[1, 2] + r[2, 1]
-    candidates = jnp.stack(
-        [
-            jnp.stack([args[0], d21, d02, d10]),
-            jnp.stack([d21, args[1], s01, s02]),
-            jnp.stack([d02, s01, args[2], s12]),
-            jnp.stack([d10, s02, s12, args[3]]),
-        ]
-    )
-    q = candidates[best] / (2.0 * jnp.sqrt(args[best]))
+    candidates = [
+        jnp.stack([args[0], d21, d02, d10]),
+        jnp.stack([d21, args[1], s01, s02]),
+        jnp.stack([d02, s01, args[2], s12]),
+        jnp.stack([d10, s02, s12, args[3]]),
+    ]
+    # a chain of selects rather than a gather: it vectorises over a batch far better
+    q, arg = candidates[3], args[3]
+    for i in (2, 1, 0):
+        q = jnp.where(best == i, candidates[i], q)
+        arg = jnp.where(best == i, args[i], arg)
+    q = q / (2.0 * jnp.sqrt(arg))
     # q and -q are the same rotation; w >= 0 picks the one whose log has angle <= pi
     return jnp.where(q[0] < 0, -q, q)
 
