@@ -13,6 +13,7 @@ import pathlib
 import re
 
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
 GUIDE = pathlib.Path(__file__).resolve().parents[2] / "shared" / "spec" / "geometry-guide.md"
@@ -101,3 +102,29 @@ def test_guide_molecular_blocks_print_correct_values():
     # the water atoms are excluded, a point 3 units from all of them is in the domain
     assert not bool(domain.contains(namespace["water_positions"]).any())
     assert bool(domain.contains(namespace["water_positions"][0] + jnp.array([3.5, 0.0, 0.0])))
+
+
+@pytest.mark.skipif(not GUIDE.exists(), reason="shared guide not present beside the checkout")
+def test_guide_lie_group_block_prints_correct_values():
+    blocks = _blocks(GUIDE.read_text())
+    namespace: dict = {"__name__": "__main__"}
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        for name in ["2D Basic Shapes", "Lie Groups and Algebraic Structures"]:
+            exec(compile(blocks[name], f"<guide: {name}>", "exec"), namespace)
+    text = out.getvalue()
+    assert "Max deviation from identity: 0.000000" in text
+    assert "Applied SE(3) transformation to 4 points" in text
+    rots = np.asarray(namespace["random_rotations"])
+    assert rots.shape == (10, 3, 3)
+    np.testing.assert_allclose(
+        np.swapaxes(rots, 1, 2) @ rots, np.broadcast_to(np.eye(3), rots.shape), atol=1e-12
+    )
+    np.testing.assert_allclose(np.linalg.det(rots), 1.0, atol=1e-12)
+    r1, r2 = rots[0], rots[1]
+    np.testing.assert_allclose(namespace["composed_rotation"], r1 @ r2, atol=1e-14)
+    np.testing.assert_allclose(namespace["R1_inverse"], r1.T, atol=1e-15)
+    # the 4 points are the origin and the unit vectors: images are t and t + columns of R1
+    moved = np.asarray(namespace["transformed_points"])
+    t = np.array([1.0, 2.0, 3.0])
+    np.testing.assert_allclose(moved, np.vstack([t, (t + r1.T)]), atol=1e-14)
