@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._numerics import as_float_array
+from ._homology import spanning_forest
+from ._space import TopologicalSpace, check_concrete, check_field
 
 
 def _as_edges(edges: ArrayLike) -> Array:
@@ -16,13 +19,17 @@ def _as_edges(edges: ArrayLike) -> Array:
     return e.astype(jnp.int32)
 
 
-class GraphTopology(eqx.Module):
+class GraphTopology(TopologicalSpace):
     """A graph: `nodes` (n,) or (n, f) features, `edges` (e, 2) as (sender, receiver) rows,
     optional `edge_features` (e,) or (e, k) and an optional `edge_mask` (e,) marking real
     edges in a padded (static-capacity) edge list.
 
     Float arrays are differentiable leaves; the integer `edges` are leaves too, so take
     gradients with `equinox.filter_grad` (plain `jax.grad` refuses integer inputs).
+
+    As a `TopologicalSpace` the graph is the undirected 1-complex on its n nodes: the edges
+    (i, j) and (j, i) are one edge, self-loops and edges masked out by `edge_mask` are
+    ignored.  Its homology is computed on the host from concrete `edges`.
     """
 
     nodes: Float[Array, "n ..."] = eqx.field(converter=as_float_array)
@@ -93,6 +100,49 @@ class GraphTopology(eqx.Module):
         inv_sqrt = jnp.where(ok, 1.0 / jnp.sqrt(jnp.where(ok, deg, 1.0)), 0.0)
         eye = jnp.diag(ok.astype(a.dtype))
         return eye - inv_sqrt[:, None] * a * inv_sqrt[None, :]
+
+    def undirected_edges(self) -> np.ndarray:
+        """The distinct undirected edges {i, j}, i < j, as a host (m, 2) int64 array.
+
+        Self-loops and masked-out (padding) edges are dropped; real edges must index nodes.
+        """
+        check_concrete(self.edges, "edges")
+        e = np.asarray(self.edges, np.int64)
+        if self.edge_mask is not None:
+            check_concrete(self.edge_mask, "edge_mask")
+            e = e[np.asarray(self.edge_mask, bool)]
+        n = self.n_nodes
+        bad = (e < 0) | (e >= n)
+        if np.any(bad):
+            row = e[np.argmax(bad.any(axis=1))].tolist()
+            raise ValueError(f"edges must index the {n} nodes, got the edge {row}")
+        e = np.sort(e[e[:, 0] != e[:, 1]], axis=1)
+        return np.unique(e, axis=0) if len(e) else e.reshape(0, 2)
+
+    def n_connected_components(self) -> int:
+        """The number of connected components of the undirected graph (isolated nodes count)."""
+        return spanning_forest(self.undirected_edges(), self.n_nodes)[0]
+
+    def compute_betti_numbers(self, field: int = 0) -> tuple[int, ...]:
+        """(beta_0, beta_1) = (components, E - V + components) of the undirected graph.
+
+        A graph's homology is free, so the numbers are the same over every field (Hatcher,
+        *Algebraic Topology*, 2002, Sec. 2.1: H_1 of a graph is free of rank E - V + c).
+        `field` (0 or a prime) is validated for the common interface.  Returns (V,) when there
+        is no real edge (a 0-complex), () when there are no nodes.
+        """
+        check_field(field)
+        e = self.undirected_edges()
+        c = spanning_forest(e, self.n_nodes)[0]
+        if self.n_nodes == 0:
+            return ()
+        if len(e) == 0:
+            return (c,)
+        return (c, len(e) - self.n_nodes + c)
+
+    def euler_characteristic(self) -> int:
+        """chi = V - E of the undirected graph (= beta_0 - beta_1)."""
+        return self.n_nodes - len(self.undirected_edges())
 
     @classmethod
     def from_molecule(cls, molecule, cutoff: float, *, cell=None, spec=None) -> GraphTopology:
