@@ -128,3 +128,33 @@ def test_guide_lie_group_block_prints_correct_values():
     moved = np.asarray(namespace["transformed_points"])
     t = np.array([1.0, 2.0, 3.0])
     np.testing.assert_allclose(moved, np.vstack([t, (t + r1.T)]), atol=1e-14)
+
+
+@pytest.mark.skipif(not GUIDE.exists(), reason="shared guide not present beside the checkout")
+def test_guide_manifold_topology_and_pde_blocks_print_correct_values():
+    blocks = _blocks(GUIDE.read_text())
+    namespace: dict = {"__name__": "__main__"}
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        for name in [
+            "2D Basic Shapes",
+            "Basic CSG Operations",  # imports difference
+            "Advanced CSG Compositions",  # defines slotted_annulus
+            "Riemannian Manifolds",
+            "Topological Spaces and Simplicial Complexes",
+            "Domain Definition for PDE Problems",
+        ]:
+            exec(compile(blocks[name], f"<guide: {name}>", "exec"), namespace)
+    text = out.getvalue()
+    ns = namespace
+    pts = np.asarray(ns["manifold_points"])
+    assert pts.shape == (100, 3)
+    np.testing.assert_allclose(np.linalg.norm(pts, axis=1), 1.0, atol=1e-12)
+    assert "Manifold points sampled: 100" in text and "Tangent spaces computed: 5" in text
+    # the guide's "transport" is a tangent projection at the end point: check it is one
+    v = np.asarray(ns["transported_vector"])
+    assert abs(float(v @ pts[1])) < 1e-12
+    assert "Betti numbers: (1, 0, 0)" in text and "Euler characteristic: 1" in text
+    assert "Generated 1000 collocation points" in text
+    colloc = ns["collocation_points"]
+    assert bool(ns["slotted_annulus"].contains(colloc).all())

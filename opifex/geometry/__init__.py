@@ -14,7 +14,9 @@ from .csg import (
     SmoothDifference as SmoothDifference,
     SmoothIntersection as SmoothIntersection,
     SmoothUnion as SmoothUnion,
+    Tagged as Tagged,
     Union as Union,
+    boundary_tags as boundary_tags,
     difference as difference,
     intersection as intersection,
     posed as posed,
@@ -23,6 +25,8 @@ from .csg import (
     smooth_difference as smooth_difference,
     smooth_intersection as smooth_intersection,
     smooth_union as smooth_union,
+    tag as tag,
+    tagged_boundary_quadrature as tagged_boundary_quadrature,
     translate as translate,
     union as union,
 )

@@ -1,4 +1,4 @@
-"""Constructive solid geometry: sharp and smooth booleans, rigid motions, scaling."""
+"""Constructive solid geometry: sharp and smooth booleans, rigid motions, scaling, tags."""
 
 from ._ball_union import BallUnion as BallUnion
 from ._boolean import (
@@ -26,4 +26,10 @@ from ._smooth import (
     smooth_intersection as smooth_intersection,
     smooth_min as smooth_min,
     smooth_union as smooth_union,
+)
+from ._tagged import (
+    Tagged as Tagged,
+    boundary_tags as boundary_tags,
+    tag as tag,
+    tagged_boundary_quadrature as tagged_boundary_quadrature,
 )

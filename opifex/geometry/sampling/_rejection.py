@@ -83,7 +83,14 @@ def _tolerance(geometry) -> Array:
     return 256 * eps(bounds.dtype) * (1 + scale)
 
 
-def csg_boundary_quadrature(geometry, n: int, key: PRNGKeyArray):
+def csg_boundary_quadrature(
+    geometry,
+    n: int,
+    key: PRNGKeyArray,
+    leaf_mask: tuple[bool, ...] | None = None,
+    predicate: Callable[[Array], Array] | None = None,
+    what: str = "CSG boundary points",
+):
     """Uniform boundary sampling of a CSG tree from its primitives' boundaries.
 
     Each proposal picks a leaf with probability proportional to its boundary measure and a
@@ -108,6 +115,12 @@ def csg_boundary_quadrature(geometry, n: int, key: PRNGKeyArray):
         k_pieces, k_leaf = jax.random.split(k)
         points, normals, measures = jax.lax.stop_gradient(geometry._boundary_pieces(m, k_pieces))
         leaf_measure = measures.reshape(-1, m)[:, 0]
+        if leaf_mask is not None:
+            if len(leaf_mask) != leaf_measure.shape[0]:
+                raise ValueError(
+                    f"leaf_mask has {len(leaf_mask)} entries for {leaf_measure.shape[0]} leaves"
+                )
+            leaf_measure = jnp.where(jnp.asarray(leaf_mask), leaf_measure, 0.0)
         leaf = jax.random.categorical(k_leaf, jnp.log(leaf_measure), shape=(m,))
         pick = leaf * m + jnp.arange(m)
         points, normals = points[pick], normals[pick]
@@ -115,9 +128,11 @@ def csg_boundary_quadrature(geometry, n: int, key: PRNGKeyArray):
         step = 16 * tol * normals
         two_sided = (sdf(points + step) > 0) != (sdf(points - step) > 0)
         on_boundary = (jnp.abs(sdf(points)) <= tol) & two_sided
+        if predicate is not None:
+            on_boundary = on_boundary & jax.vmap(predicate)(points)
         return points, on_boundary, on_boundary * (jnp.sum(leaf_measure) / m)
 
-    points, measure = rejection_fill(key, n, m, geometry.dim, dtype, propose, "CSG boundary points")
+    points, measure = rejection_fill(key, n, m, geometry.dim, dtype, propose, what)
     points = jax.lax.stop_gradient(points)
     normals = jax.vmap(geometry._normal)(points)
     return BoundarySample(points, normals, jnp.full((n,), measure / n))
