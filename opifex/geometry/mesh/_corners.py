@@ -1,0 +1,119 @@
+"""Projection onto the zero level set and detection of sharp boundary corners from an SDF."""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._base import AbstractGeometry
+from .._numerics import safe_div, safe_normalize
+from ._grid import structured_grid
+from ._padding import bucket, padded_apply
+
+
+def sdf_and_gradient(geometry: AbstractGeometry, x: Float[Array, "n 2"]) -> tuple[Array, Array]:
+    """Signed distance and its gradient at points `(n, d)` (traceable)."""
+    return jax.vmap(jax.value_and_grad(lambda q: geometry.distance(q)))(x)
+
+
+def project_step(geometry: AbstractGeometry, x: Float[Array, "n d"]) -> Array:
+    """One Newton step onto the zero level set, x - d grad / |grad|^2 (exact in one step
+    for an exact SDF away from its ridges; Persson & Strang, SIAM Review 46(2), 2004,
+    sec. 3, "p = p - d * grad d")."""
+    d, g = sdf_and_gradient(geometry, x)
+    gg = jnp.sum(g * g, axis=-1)
+    return x - (safe_div(d, gg))[:, None] * g
+
+
+@functools.partial(jax.jit, static_argnums=2)
+def project_to_boundary(geometry: AbstractGeometry, x: Array, steps: int = 6) -> Array:
+    """`steps` Newton steps onto the boundary (more than one for CSG bounds outside)."""
+    return jax.lax.fori_loop(0, steps, lambda _, y: project_step(geometry, y), x)
+
+
+@jax.jit
+def _normals(geometry: AbstractGeometry, x: Array) -> Array:
+    return safe_normalize(sdf_and_gradient(geometry, x)[1])
+
+
+@jax.jit
+def _corner_estimate(geometry: AbstractGeometry, p: Array, s: Array) -> tuple[Array, Array]:
+    """From boundary points p, step +-s along the tangent, project back, and intersect the
+    two tangent lines.  Returns the (unprojected) estimates and the cosine of the turning
+    angle between the normals on either side."""
+    n = _normals(geometry, p)
+    t = jnp.stack([-n[:, 1], n[:, 0]], axis=-1)
+    # both sides in one projection loop: one loop body to compile instead of two
+    ab = project_to_boundary(geometry, jnp.concatenate([p + s * t, p - s * t]), 8)
+    nab = _normals(geometry, ab)
+    k = p.shape[0]
+    a, b, na, nb = ab[:k], ab[k:], nab[:k], nab[k:]
+    cos = jnp.sum(na * nb, axis=-1)
+    # solve na . x = na . a, nb . x = nb . b (Cramer's rule); parallel lines keep p
+    det = na[:, 0] * nb[:, 1] - na[:, 1] * nb[:, 0]
+    ra, rb = jnp.sum(na * a, -1), jnp.sum(nb * b, -1)
+    ok = jnp.abs(det) > 1e-6
+    safe = jnp.where(ok, det, 1.0)
+    x0 = (ra * nb[:, 1] - rb * na[:, 1]) / safe
+    x1 = (na[:, 0] * rb - nb[:, 0] * ra) / safe
+    return jnp.where(ok[:, None], jnp.stack([x0, x1], -1), p), cos
+
+
+def find_corners(
+    geometry: AbstractGeometry, spacing: float, angle_threshold: float = 20.0
+) -> Float[Array, "k 2"]:
+    """Sharp corners of a 2D boundary, found from the SDF alone (host-side driver).
+
+    Boundary points are obtained by projecting the nodes of a `spacing / 2` grid that lie
+    within `spacing` of the boundary.  At each, the normals a distance `s` either side along
+    the boundary are compared; where they turn by more than `angle_threshold` degrees the
+    corner is estimated as the intersection of the two tangent lines and refined twice at
+    `s / 4` and `s / 16` (s = spacing / 2).  A candidate is kept only if the turn persists
+    at the finest scale (a smooth curve of radius R turns by 2 s / R, which vanishes as s
+    shrinks; a corner does not), then duplicates within `spacing` are merged.
+
+    Args:
+        geometry: a 2D geometry.
+        spacing: the mesh size the corners are needed for.
+        angle_threshold: smallest turning angle (degrees) that counts as a corner.
+
+    Returns:
+        `(k, 2)` corner points (k may be 0).
+    """
+    if geometry.dim != 2:
+        raise ValueError(f"find_corners needs a 2D geometry, got {geometry.dim}D")
+    if not spacing > 0:
+        raise ValueError(f"spacing must be positive, got {spacing!r}")
+    b = np.asarray(geometry.bounds, np.float64)
+    dtype = geometry.bounds.dtype
+    step = 0.5 * spacing
+    box = np.stack([b[:, 0] - spacing, b[:, 1] + spacing], -1)
+    res = [max(int(np.ceil((hi - lo) / step)) + 1, 2) for lo, hi in box]
+    grid, _ = structured_grid(jnp.asarray(box, dtype), res)
+    near = np.asarray(jnp.abs(geometry.distance(grid)) < spacing)
+    # one padded capacity for every round, so each kernel compiles once per geometry
+    cap = bucket(int(near.sum()))
+    cand = padded_apply(
+        lambda x: project_to_boundary(geometry, x, 8), grid[np.flatnonzero(near)], size=cap
+    )
+    cos_thr = float(np.cos(np.deg2rad(angle_threshold)))
+    # refine at s, s / 4, s / 16, keeping only the candidates that still turn sharply
+    for scale in (0.5 * spacing, 0.125 * spacing, 0.03125 * spacing):
+        if cand.shape[0] == 0:
+            break
+        sc = jnp.asarray(scale, dtype)
+        est, cos = padded_apply(lambda x, sc=sc: _corner_estimate(geometry, x, sc), cand, size=cap)
+        est = padded_apply(lambda x: project_to_boundary(geometry, x, 8), est, size=cap)
+        cand = est[cos < cos_thr]
+    if cand.shape[0]:
+        cand = cand[np.abs(padded_apply(geometry.distance, cand, size=cap)) < 1e-3 * spacing]
+    cand_np = np.asarray(cand, np.float64)
+    kept: list[np.ndarray] = []
+    for c in cand_np:
+        if all(np.linalg.norm(c - k) > spacing for k in kept):
+            kept.append(c)
+    return jnp.asarray(np.asarray(kept).reshape(-1, 2), dtype)

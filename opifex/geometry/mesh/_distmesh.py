@@ -1,0 +1,239 @@
+"""Boundary-conforming triangle meshes of 2D geometries from their signed distance (DistMesh).
+
+The algorithm is Persson & Strang, "A simple mesh generator in MATLAB", SIAM Review 46(2),
+2004 (sec. 2-3): nodes on an equilateral lattice inside the region, a truss whose bars push
+apart until every bar reaches its target length, nodes that leave the region projected back
+along the SDF gradient, and a Delaunay retriangulation whenever a node has moved more than a
+fraction of the mesh size.
+
+The split: the force iterations between retriangulations run in one jitted `while_loop`
+(bars padded to the static capacity 3n, forces accumulated with `segment_sum`), and the
+Delaunay retriangulation (scipy) runs on the host.  The node count is fixed after the
+initial lattice, so the loop compiles once per mesh size.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float
+from scipy.spatial import Delaunay
+
+from .._base import AbstractGeometry
+from .._numerics import safe_div, safe_norm
+from ._corners import find_corners, project_to_boundary, sdf_and_gradient
+from ._padding import padded_apply, padded_distance
+from ._triangle_mesh import TriangleMesh, unique_edges
+
+# Constants of Persson & Strang (2004), sec. 3: Fscale pushes bars 20 % longer than the
+# target so that the truss is under compression and nodes spread to the boundary; deltat is
+# the forward-Euler step; ttol the retriangulation trigger and dptol the stopping tolerance,
+# both relative to h; geps the inside tolerance.
+FSCALE, DELTAT, TTOL, DPTOL, GEPS = 1.2, 0.2, 0.1, 1e-3, 1e-3
+
+
+class _Relaxed(NamedTuple):
+    points: Array
+    steps: Array
+    converged: Array
+
+
+@functools.partial(jax.jit, static_argnames=("size_function",))
+def _relax(
+    geometry: AbstractGeometry,
+    points: Array,
+    bars: Array,
+    bar_mask: Array,
+    fixed: Array,
+    h: Array,
+    max_steps: Array,
+    size_function: Callable | None,
+) -> _Relaxed:
+    """Force iterations on a fixed connectivity until a node drifts by TTOL * h from where it
+    was at the last triangulation, the motion stops (DPTOL * h), or `max_steps` is reached."""
+    n = points.shape[0]
+    i, j = bars[:, 0], bars[:, 1]
+    w = bar_mask.astype(points.dtype)
+    start = points
+
+    def step(p):
+        vec = p[i] - p[j]
+        length = safe_norm(vec)
+        if size_function is None:
+            target = jnp.ones_like(length)
+        else:
+            target = size_function(0.5 * (p[i] + p[j])).astype(p.dtype)
+        # target lengths scaled so the bars' total squared length matches the truss's
+        # (Persson & Strang 2004, eq. (2.4)), times FSCALE for compression
+        scale = jnp.sqrt(jnp.sum(w * length**2) / jnp.sum(w * target**2))
+        force = w * jnp.maximum(FSCALE * scale * target - length, 0.0)  # repulsive only
+        fvec = safe_div(force, length)[:, None] * vec
+        total = jax.ops.segment_sum(fvec, i, n) - jax.ops.segment_sum(fvec, j, n)
+        total = jnp.where(fixed[:, None], 0.0, total)
+        moved = p + DELTAT * total
+        d, g = sdf_and_gradient(geometry, moved)
+        out = d > 0
+        back = moved - safe_div(d, jnp.sum(g * g, -1))[:, None] * g
+        moved = jnp.where(out[:, None], back, moved)
+        # convergence is judged on interior nodes only: boundary nodes keep being pushed
+        # outward and projected back, by design
+        motion = jnp.where(d < -GEPS * h, DELTAT * safe_norm(total), 0.0)
+        return moved, jnp.max(motion) / h
+
+    def cond(state):
+        p, k, motion = state
+        drift = jnp.max(safe_norm(p - start)) / h
+        return (k < max_steps) & (motion >= DPTOL) & (drift <= TTOL)
+
+    def body(state):
+        p, k, _ = state
+        p, motion = step(p)
+        return p, k + 1, motion
+
+    p, k, motion = jax.lax.while_loop(cond, body, (points, jnp.asarray(0), jnp.asarray(jnp.inf)))
+    return _Relaxed(p, k, motion < DPTOL)
+
+
+def _lattice(geometry: AbstractGeometry, h: float, dtype) -> np.ndarray:
+    """Equilateral lattice of spacing h over the bounding box (rows h sqrt(3)/2 apart, every
+    other row shifted by h / 2; Persson & Strang 2004, sec. 3, step 1)."""
+    b = np.asarray(geometry.bounds, np.float64)
+    xs = np.arange(b[0, 0], b[0, 1] + 0.5 * h, h)
+    ys = np.arange(b[1, 0], b[1, 1] + 0.5 * h, h * np.sqrt(3) / 2)
+    x, y = np.meshgrid(xs, ys, indexing="xy")
+    x = x + (np.arange(ys.size)[:, None] % 2) * (h / 2)
+    return np.stack([x.ravel(), y.ravel()], -1).astype(dtype)
+
+
+def _triangulate(geometry: AbstractGeometry, p: np.ndarray, h: float) -> np.ndarray:
+    """Delaunay triangles whose centroid lies inside by more than GEPS * h."""
+    tri = Delaunay(p).simplices
+    centroids = p[tri].mean(axis=1)
+    keep = padded_distance(geometry, centroids) < -GEPS * h
+    return tri[keep]
+
+
+class MeshStats(NamedTuple):
+    """How the relaxation went: force steps, retriangulations, and whether it converged."""
+
+    steps: int
+    retriangulations: int
+    converged: bool
+
+
+def triangulate(
+    geometry: AbstractGeometry,
+    h: float,
+    size_function: Callable[[Array], Array] | None = None,
+    fixed_points: Float[ArrayLike, "k 2"] | None = None,
+    detect_corners: bool = True,
+    max_iterations: int = 500,
+    seed: int = 0,
+    return_stats: bool = False,
+) -> TriangleMesh | tuple[TriangleMesh, MeshStats]:
+    """Boundary-conforming triangle mesh of a 2D geometry with edge length about `h`.
+
+    Args:
+        geometry: a 2D opifex geometry (any SDF: primitives, CSG, smooth blends).
+        h: target edge length (with `size_function`: the smallest one, the lattice spacing).
+        size_function: optional relative size `f(points (k, 2)) -> (k,)`, jnp-traceable
+            and >= 1 (edges come out about `h * f`); initial nodes are thinned with
+            probability `1 - min(f)^2 / f^2` (Persson & Strang 2004, sec. 3, step 2).
+        fixed_points: `(k, 2)` nodes that never move (e.g. corners).
+        detect_corners: also fix the sharp corners found by `find_corners(geometry, h)`.
+        max_iterations: cap on the number of force steps.
+        seed: for the thinning with a size function.
+        return_stats: also return `MeshStats`.
+
+    Returns:
+        A `TriangleMesh` (and `MeshStats` if asked).  Unused nodes are dropped; nodes on
+        boundary edges are projected onto the boundary at the end.
+    """
+    if not isinstance(geometry, AbstractGeometry) or geometry.dim != 2:
+        raise ValueError("geometry must be a 2D opifex geometry")
+    if isinstance(h, bool) or not np.isscalar(h) or not float(h) > 0:
+        raise ValueError(f"h must be a positive float, got {h!r}")
+    if (
+        isinstance(max_iterations, bool)
+        or not isinstance(max_iterations, int)
+        or max_iterations < 1
+    ):
+        raise ValueError(f"max_iterations must be a positive int, got {max_iterations!r}")
+    h = float(h)
+    dtype = np.dtype(geometry.bounds.dtype)
+    fixed = np.zeros((0, 2), dtype)
+    if fixed_points is not None:
+        fixed = np.asarray(fixed_points, dtype)
+        if fixed.ndim != 2 or fixed.shape[1] != 2:
+            raise ValueError(f"fixed_points must have shape (k, 2), got {fixed.shape}")
+    if detect_corners:
+        fixed = np.concatenate([fixed, np.asarray(find_corners(geometry, h), dtype)])
+    if fixed.shape[0]:
+        # drop duplicates (a user corner also detected)
+        keep = [0]
+        for k in range(1, fixed.shape[0]):
+            if np.min(np.linalg.norm(fixed[keep] - fixed[k], axis=1)) > 1e-3 * h:
+                keep.append(k)
+        fixed = fixed[keep]
+
+    p = _lattice(geometry, h, dtype)
+    p = p[padded_distance(geometry, p) < GEPS * h]
+    if size_function is not None:
+        f = np.asarray(size_function(jnp.asarray(p)), np.float64)
+        if f.shape != (p.shape[0],) or not np.all(f > 0):
+            raise ValueError("size_function must return positive values of shape (k,)")
+        r0 = 1.0 / f**2
+        p = p[np.random.default_rng(seed).random(p.shape[0]) < r0 / r0.max()]
+    if fixed.shape[0]:
+        # lattice nodes closer than h / 2 to a fixed node would only be pushed away
+        dist = np.linalg.norm(p[:, None, :] - fixed[None, :, :], axis=-1).min(axis=1)
+        p = np.concatenate([fixed, p[dist > 0.5 * h]])
+    if p.shape[0] < 3:
+        raise ValueError(f"h = {h} is too coarse for this geometry: {p.shape[0]} nodes")
+    n = p.shape[0]
+    is_fixed = jnp.asarray(np.arange(n) < fixed.shape[0])
+    capacity = 3 * n  # a planar triangulation of n nodes has at most 3n - 3 edges
+    h_arr = jnp.asarray(h, dtype)
+
+    steps, retri, converged = 0, 0, False
+    while steps < max_iterations and not converged:
+        tri = _triangulate(geometry, p, h)
+        retri += 1
+        edges = unique_edges(tri)[0]
+        bars = np.zeros((capacity, 2), np.int32)
+        bars[: edges.shape[0]] = edges
+        mask = np.arange(capacity) < edges.shape[0]
+        out = _relax(
+            geometry,
+            jnp.asarray(p),
+            jnp.asarray(bars),
+            jnp.asarray(mask),
+            is_fixed,
+            h_arr,
+            max_steps=jnp.asarray(max_iterations - steps),
+            size_function=size_function,
+        )
+        p = np.asarray(out.points)
+        steps += int(out.steps)
+        converged = bool(out.converged)
+
+    tri = _triangulate(geometry, p, h)
+    used = np.unique(tri)
+    remap = np.full(n, -1, np.int64)
+    remap[used] = np.arange(used.size)
+    mesh = TriangleMesh(p[used], remap[tri])
+    fixed_used = np.asarray(is_fixed)[used]
+    on_boundary = np.asarray(mesh.boundary_nodes) & ~fixed_used
+    if on_boundary.any():
+        pts = np.asarray(mesh.points).copy()
+        pts[on_boundary] = padded_apply(
+            lambda x: project_to_boundary(geometry, x, 6), pts[on_boundary]
+        )
+        mesh = TriangleMesh(pts, np.asarray(mesh.triangles))
+    stats = MeshStats(steps=steps, retriangulations=retri, converged=converged)
+    return (mesh, stats) if return_stats else mesh
