@@ -16,6 +16,7 @@ adjoint `Ad(a)` with `a @ exp(d) @ a^-1 == exp(Ad(a) @ d)`, the left Jacobian `J
 from __future__ import annotations
 
 import abc
+import functools
 import re
 from collections.abc import Callable
 from typing import ClassVar
@@ -44,29 +45,27 @@ def as_vector(x: ArrayLike, k: int, name: str) -> Array:
     return a
 
 
-def batched(kernel: Callable, signature: str) -> Callable:
-    """Lift a one-element kernel to arrays with leading batch dimensions, jitted once per shape.
+def batched_call(kernel: Callable, signature: str, *args: Array) -> Array:
+    """Apply a one-element kernel to arrays with leading batch dimensions.
 
     `jnp.vectorize` does the lifting; the batch dimensions of the arguments are broadcast to a
     common shape explicitly first, so mixed ranks (one transform, many points) work under
-    `jax_numpy_rank_promotion="raise"` too.  The `jax.jit` wrapper makes an eager call one
-    dispatch instead of one per primitive (and vanishes inside an outer jit).
+    `jax_numpy_rank_promotion="raise"` too.
     """
-    vectorized = jnp.vectorize(kernel, signature=signature)
     inputs = signature.split("->")[0]
     core = [len([d for d in dims.split(",") if d]) for dims in re.findall(r"\(([^)]*)\)", inputs)]
+    shapes = [a.shape[: a.ndim - k] for a, k in zip(args, core, strict=True)]
+    batch = jnp.broadcast_shapes(*shapes)
+    args = [
+        jnp.broadcast_to(a, batch + a.shape[a.ndim - k :]) for a, k in zip(args, core, strict=True)
+    ]
+    return jnp.vectorize(kernel, signature=signature)(*args)
 
-    @jax.jit
-    def call(*args):
-        shapes = [a.shape[: a.ndim - k] for a, k in zip(args, core, strict=True)]
-        batch = jnp.broadcast_shapes(*shapes)
-        args = [
-            jnp.broadcast_to(a, batch + a.shape[a.ndim - k :])
-            for a, k in zip(args, core, strict=True)
-        ]
-        return vectorized(*args)
 
-    return call
+def batched(kernel: Callable, signature: str) -> Callable:
+    """`batched_call` of a fixed kernel, jitted once per shape (an eager call is then one
+    dispatch instead of one per primitive; inside an outer jit the wrapper vanishes)."""
+    return jax.jit(functools.partial(batched_call, kernel, signature))
 
 
 def small_angle(theta_sq: Array, power: float) -> Array:
@@ -118,63 +117,115 @@ def inverse_jacobian_coefficient(theta_sq: Array) -> Array:
     return jnp.where(small, series, closed)
 
 
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _call_kernel(name: str, signature: str, group: AbstractMatrixLieGroup, *args: Array) -> Array:
+    # one jit per (kernel, shapes); a group object has no leaves, so it is all treedef
+    return batched_call(getattr(group, name), signature, *args)
+
+
 class AbstractMatrixLieGroup(eqx.Module):
     """A matrix Lie group acting on points in R^`space_dim`.
 
     Subclasses fix `matrix_dim` (elements are `(..., matrix_dim, matrix_dim)`),
     `tangent_dim` (tangent vectors are `(..., tangent_dim)`) and `space_dim`, and implement
-    the abstract operations below in closed form.
+    the one-element kernels below in closed form (`_exp(w)` for one `(tangent_dim,)` vector,
+    and so on).  The batched public methods are written here once: they check shapes, broadcast
+    leading dimensions and lift the kernel under one `jax.jit` per operation and shape.
     """
 
     matrix_dim: ClassVar[int]
     tangent_dim: ClassVar[int]
     space_dim: ClassVar[int]
 
-    # -- abstract, closed form per group -------------------------------------------------
+    # -- abstract one-element kernels, closed form per group -------------------------------
 
     @abc.abstractmethod
-    def exp(self, tangent: Float[Array, "... k"]) -> Float[Array, "... n n"]:
-        """Exponential map: tangent vector -> group element."""
+    def _exp(self, w: Float[Array, " k"]) -> Float[Array, "n n"]:
+        """Exponential map of one tangent vector."""
 
     @abc.abstractmethod
-    def log(self, element: Float[Array, "... n n"]) -> Float[Array, "... k"]:
-        """Logarithm: group element -> tangent vector (principal branch)."""
+    def _log(self, m: Float[Array, "n n"]) -> Float[Array, " k"]:
+        """Principal logarithm of one element."""
 
     @abc.abstractmethod
-    def inverse(self, element: Float[Array, "... n n"]) -> Float[Array, "... n n"]:
-        """Group inverse in closed form (no matrix inversion)."""
+    def _inverse(self, m: Float[Array, "n n"]) -> Float[Array, "n n"]:
+        """Inverse of one element in closed form (no matrix inversion)."""
 
     @abc.abstractmethod
-    def hat(self, tangent: Float[Array, "... k"]) -> Float[Array, "... n n"]:
-        """Tangent vector -> Lie algebra matrix."""
+    def _hat(self, w: Float[Array, " k"]) -> Float[Array, "n n"]:
+        """Lie algebra matrix of one tangent vector."""
 
     @abc.abstractmethod
-    def vee(self, algebra: Float[Array, "... n n"]) -> Float[Array, "... k"]:
-        """Lie algebra matrix -> tangent vector (inverse of `hat`)."""
+    def _vee(self, m: Float[Array, "n n"]) -> Float[Array, " k"]:
+        """Tangent vector of one Lie algebra matrix (inverse of `_hat`)."""
 
     @abc.abstractmethod
-    def adjoint(self, element: Float[Array, "... n n"]) -> Float[Array, "... k k"]:
-        """`Ad(a)` with `a @ exp(d) @ inverse(a) == exp(Ad(a) @ d)`."""
+    def _adjoint(self, m: Float[Array, "n n"]) -> Float[Array, "k k"]:
+        """Adjoint matrix of one element."""
 
     @abc.abstractmethod
-    def left_jacobian(self, tangent: Float[Array, "... k"]) -> Float[Array, "... k k"]:
-        """`J_l(w)` with `exp(w + d) ~= exp(J_l(w) @ d) @ exp(w)` to first order in d."""
+    def _left_jacobian(self, w: Float[Array, " k"]) -> Float[Array, "k k"]:
+        """Left Jacobian at one tangent vector."""
 
     @abc.abstractmethod
-    def left_jacobian_inverse(self, tangent: Float[Array, "... k"]) -> Float[Array, "... k k"]:
-        """Inverse of `left_jacobian`, in closed form."""
+    def _left_jacobian_inverse(self, w: Float[Array, " k"]) -> Float[Array, "k k"]:
+        """Inverse left Jacobian at one tangent vector."""
 
     @abc.abstractmethod
-    def apply_transformation(
-        self, element: Float[Array, "... n n"], points: Float[Array, "... d"]
-    ) -> Float[Array, "... d"]:
-        """Act on points of R^space_dim; element and point batch shapes broadcast."""
+    def _apply(self, m: Float[Array, "n n"], p: Float[Array, " d"]) -> Float[Array, " d"]:
+        """Action of one element on one point of R^space_dim."""
 
     @abc.abstractmethod
     def sample_uniform(self, n_samples: int, key: Array, dtype=None) -> Float[Array, "s n n"]:
         """`n_samples` random elements (Haar-uniform where the group is compact)."""
 
-    # -- concrete, shared by every group --------------------------------------------------
+    # -- the batched public API, once for every group --------------------------------------
+
+    def _element(self, x: ArrayLike, name: str) -> Array:
+        return as_element(x, self.matrix_dim, name)
+
+    def _tangent(self, x: ArrayLike, name: str = "tangent") -> Array:
+        return as_vector(x, self.tangent_dim, name)
+
+    def exp(self, tangent: Float[ArrayLike, "... k"]) -> Float[Array, "... n n"]:
+        """Exponential map: tangent vectors `(..., k)` -> elements `(..., n, n)`."""
+        return _call_kernel("_exp", "(k)->(n,n)", self, self._tangent(tangent))
+
+    def log(self, element: Float[ArrayLike, "... n n"]) -> Float[Array, "... k"]:
+        """Principal logarithm: elements -> tangent vectors."""
+        return _call_kernel("_log", "(n,n)->(k)", self, self._element(element, "element"))
+
+    def inverse(self, element: Float[ArrayLike, "... n n"]) -> Float[Array, "... n n"]:
+        """Group inverse in closed form (no matrix inversion)."""
+        return _call_kernel("_inverse", "(n,n)->(n,n)", self, self._element(element, "element"))
+
+    def hat(self, tangent: Float[ArrayLike, "... k"]) -> Float[Array, "... n n"]:
+        """Tangent vector -> Lie algebra matrix."""
+        return _call_kernel("_hat", "(k)->(n,n)", self, self._tangent(tangent))
+
+    def vee(self, algebra: Float[ArrayLike, "... n n"]) -> Float[Array, "... k"]:
+        """Lie algebra matrix -> tangent vector (inverse of `hat`)."""
+        return _call_kernel("_vee", "(n,n)->(k)", self, self._element(algebra, "algebra"))
+
+    def adjoint(self, element: Float[ArrayLike, "... n n"]) -> Float[Array, "... k k"]:
+        """`Ad(a)` with `a @ exp(d) @ inverse(a) == exp(Ad(a) @ d)`."""
+        return _call_kernel("_adjoint", "(n,n)->(k,k)", self, self._element(element, "element"))
+
+    def left_jacobian(self, tangent: Float[ArrayLike, "... k"]) -> Float[Array, "... k k"]:
+        """`J_l(w)` with `exp(w + d) ~= exp(J_l(w) @ d) @ exp(w)` to first order in d."""
+        return _call_kernel("_left_jacobian", "(k)->(k,k)", self, self._tangent(tangent))
+
+    def left_jacobian_inverse(self, tangent: Float[ArrayLike, "... k"]) -> Array:
+        """Inverse of `left_jacobian`, in closed form."""
+        return _call_kernel("_left_jacobian_inverse", "(k)->(k,k)", self, self._tangent(tangent))
+
+    def apply_transformation(
+        self, element: Float[ArrayLike, "... n n"], points: Float[ArrayLike, "... d"]
+    ) -> Float[Array, "... d"]:
+        """Act on points `(..., space_dim)`; element and point batch shapes broadcast."""
+        m = self._element(element, "element")
+        p = as_vector(points, self.space_dim, "points")
+        return _call_kernel("_apply", "(n,n),(d)->(d)", self, m, p)
 
     def identity(self, batch_shape: tuple[int, ...] = (), dtype=None) -> Array:
         """The identity element, broadcast to `batch_shape`."""

@@ -96,23 +96,6 @@ def _se2_adjoint(m: Float[Array, "3 3"]) -> Float[Array, "3 3"]:
     return jnp.concatenate([top, jnp.array([[0.0, 0.0, 1.0]], m.dtype)], axis=0)
 
 
-_v_so2_exp = batched(lambda w: rotation_matrix_2d(w[0]), "(1)->(2,2)")
-_v_so2_log = batched(lambda r: _angle(r)[None], "(2,2)->(1)")
-_v_rot2 = batched(rotation_matrix_2d, "()->(2,2)")
-_v_angle = batched(_angle, "(2,2)->()")
-_v_apply2 = batched(lambda r, p: r @ p, "(2,2),(2)->(2)")
-_v_so2_hat = batched(lambda w: w[0] * jnp.array(_J, w.dtype), "(1)->(2,2)")
-_v_so2_vee = batched(lambda k: 0.5 * (k[1, 0] - k[0, 1])[None], "(2,2)->(1)")
-_v_se2_exp = batched(_se2_exp, "(3)->(3,3)")
-_v_se2_log = batched(_se2_log, "(3,3)->(3)")
-_v_se2_inverse = batched(_se2_inverse, "(3,3)->(3,3)")
-_v_se2_adjoint = batched(_se2_adjoint, "(3,3)->(3,3)")
-_v_se2_jl = batched(_se2_left_jacobian, "(3)->(3,3)")
-_v_se2_jl_inv = batched(_se2_left_jacobian_inverse, "(3)->(3,3)")
-_v_se2_homogeneous = batched(_se2_homogeneous, "(2,2),(2)->(3,3)")
-_v_se2_apply = batched(lambda m, p: m[:2, :2] @ p + m[:2, 2], "(3,3),(2)->(2)")
-
-
 def _se2_hat(x: Float[Array, "3"]) -> Float[Array, "3 3"]:
     top = jnp.concatenate([x[2] * jnp.array(_J, x.dtype), x[:2, None]], axis=1)
     return jnp.concatenate([top, jnp.zeros((1, 3), x.dtype)], axis=0)
@@ -122,61 +105,47 @@ def _se2_vee(k: Float[Array, "3 3"]) -> Float[Array, "3"]:
     return jnp.stack([k[0, 2], k[1, 2], 0.5 * (k[1, 0] - k[0, 1])])
 
 
-_v_se2_hat = batched(_se2_hat, "(3)->(3,3)")
-_v_se2_vee = batched(_se2_vee, "(3,3)->(3)")
-
-
-def _ones(shape: tuple[int, ...], dtype) -> Array:
-    return jnp.ones((*shape, 1, 1), dtype)
+_v_rot2 = batched(rotation_matrix_2d, "()->(2,2)")
+_v_angle = batched(_angle, "(2,2)->()")
+_v_se2_homogeneous = batched(_se2_homogeneous, "(2,2),(2)->(3,3)")
 
 
 class SO2Group(AbstractMatrixLieGroup):
     """Planar rotations; elements (..., 2, 2) matrices, tangent vectors (..., 1) angles
-    (the one-element axis keeps the tangent a vector, as for every other group)."""
+    (the one-element axis keeps the tangent a vector, as for every other group).  The log
+    is atan2 of the first column, exact in (-pi, pi]; adjoint and Jacobians are 1 (SO(2) is
+    abelian)."""
 
     matrix_dim: ClassVar[int] = 2
     tangent_dim: ClassVar[int] = 1
     space_dim: ClassVar[int] = 2
 
-    def exp(self, tangent: Float[Array, "... 1"]) -> Float[Array, "... 2 2"]:
-        """Counter-clockwise rotation by the angle."""
-        return _v_so2_exp(as_vector(tangent, 1, "tangent"))
+    def _exp(self, w):
+        return rotation_matrix_2d(w[0])
 
-    def log(self, element: Float[Array, "... 2 2"]) -> Float[Array, "... 1"]:
-        """Angle in (-pi, pi] by atan2."""
-        return _v_so2_log(as_element(element, 2, "element"))
+    def _log(self, m):
+        return _angle(m)[None]
 
-    def inverse(self, element: Float[Array, "... 2 2"]) -> Float[Array, "... 2 2"]:
-        """R^T."""
-        return jnp.swapaxes(as_element(element, 2, "element"), -1, -2)
+    def _inverse(self, m):
+        return m.T
 
-    def hat(self, tangent: Float[Array, "... 1"]) -> Float[Array, "... 2 2"]:
-        """[[0, -w], [w, 0]]."""
-        return _v_so2_hat(as_vector(tangent, 1, "tangent"))
+    def _hat(self, w):
+        return w[0] * jnp.array(_J, w.dtype)
 
-    def vee(self, algebra: Float[Array, "... 2 2"]) -> Float[Array, "... 1"]:
-        """Inverse of `hat` (of the antisymmetric part)."""
-        return _v_so2_vee(as_element(algebra, 2, "algebra"))
+    def _vee(self, m):
+        return 0.5 * (m[1, 0] - m[0, 1])[None]
 
-    def adjoint(self, element: Float[Array, "... 2 2"]) -> Float[Array, "... 1 1"]:
-        """1: SO(2) is abelian."""
-        e = as_element(element, 2, "element")
-        return _ones(e.shape[:-2], e.dtype)
+    def _adjoint(self, m):
+        return jnp.ones((1, 1), m.dtype)
 
-    def left_jacobian(self, tangent: Float[Array, "... 1"]) -> Float[Array, "... 1 1"]:
-        """1: SO(2) is abelian."""
-        w = as_vector(tangent, 1, "tangent")
-        return _ones(w.shape[:-1], w.dtype)
+    def _left_jacobian(self, w):
+        return jnp.ones((1, 1), w.dtype)
 
-    def left_jacobian_inverse(self, tangent: Float[Array, "... 1"]) -> Float[Array, "... 1 1"]:
-        """1: SO(2) is abelian."""
-        return self.left_jacobian(tangent)
+    def _left_jacobian_inverse(self, w):
+        return jnp.ones((1, 1), w.dtype)
 
-    def apply_transformation(
-        self, element: Float[Array, "... 2 2"], points: Float[Array, "... 2"]
-    ) -> Float[Array, "... 2"]:
-        """R @ p for each point (batch shapes broadcast)."""
-        return _v_apply2(as_element(element, 2, "element"), as_vector(points, 2, "points"))
+    def _apply(self, m, p):
+        return m @ p
 
     def sample_uniform(self, n_samples: int, key: Array, dtype=None) -> Float[Array, "s 2 2"]:
         """Haar-uniform rotations: angles uniform in [-pi, pi)."""
@@ -194,49 +163,43 @@ class SO2Group(AbstractMatrixLieGroup):
 
 class SE2Group(AbstractMatrixLieGroup):
     """Rigid motions of the plane; elements (..., 3, 3) homogeneous matrices, tangent vectors
-    (..., 3) as (v_x, v_y, w): translation part first, angle last."""
+    (..., 3) as (v_x, v_y, w): translation part first, angle last.
+
+    Kernels: exp [[R(w), V(w) v], [0, 1]] (Sola et al. 2018, eq. 156); log (V(w)^-1 t, w);
+    adjoint [[R, (t_y, -t_x)], [0, 1]]; J_l = I + (1 - cos w)/w^2 ad + (w - sin w)/w^3 ad^2
+    with ad the matrix of [xi, .], and its inverse I - ad/2 + (1/w^2 - cot(w/2)/(2w)) ad^2.
+    """
 
     matrix_dim: ClassVar[int] = 3
     tangent_dim: ClassVar[int] = 3
     space_dim: ClassVar[int] = 2
 
-    def exp(self, tangent: Float[Array, "... 3"]) -> Float[Array, "... 3 3"]:
-        """[[R(w), V(w) v], [0, 1]] (Sola et al. 2018, eq. 156)."""
-        return _v_se2_exp(as_vector(tangent, 3, "tangent"))
+    def _exp(self, w):
+        return _se2_exp(w)
 
-    def log(self, element: Float[Array, "... 3 3"]) -> Float[Array, "... 3"]:
-        """(V(w)^-1 t, w) with w in (-pi, pi]."""
-        return _v_se2_log(as_element(element, 3, "element"))
+    def _log(self, m):
+        return _se2_log(m)
 
-    def inverse(self, element: Float[Array, "... 3 3"]) -> Float[Array, "... 3 3"]:
-        """[[R^T, -R^T t], [0, 1]]."""
-        return _v_se2_inverse(as_element(element, 3, "element"))
+    def _inverse(self, m):
+        return _se2_inverse(m)
 
-    def hat(self, tangent: Float[Array, "... 3"]) -> Float[Array, "... 3 3"]:
-        """[[w J, v], [0, 0]]."""
-        return _v_se2_hat(as_vector(tangent, 3, "tangent"))
+    def _hat(self, w):
+        return _se2_hat(w)
 
-    def vee(self, algebra: Float[Array, "... 3 3"]) -> Float[Array, "... 3"]:
-        """Inverse of `hat`."""
-        return _v_se2_vee(as_element(algebra, 3, "algebra"))
+    def _vee(self, m):
+        return _se2_vee(m)
 
-    def adjoint(self, element: Float[Array, "... 3 3"]) -> Float[Array, "... 3 3"]:
-        """[[R, (t_y, -t_x)], [0, 1]]."""
-        return _v_se2_adjoint(as_element(element, 3, "element"))
+    def _adjoint(self, m):
+        return _se2_adjoint(m)
 
-    def left_jacobian(self, tangent: Float[Array, "... 3"]) -> Float[Array, "... 3 3"]:
-        """I + (1 - cos w)/w^2 ad + (w - sin w)/w^3 ad^2 with ad the matrix of [xi, .]."""
-        return _v_se2_jl(as_vector(tangent, 3, "tangent"))
+    def _left_jacobian(self, w):
+        return _se2_left_jacobian(w)
 
-    def left_jacobian_inverse(self, tangent: Float[Array, "... 3"]) -> Float[Array, "... 3 3"]:
-        """I - ad/2 + (1/w^2 - cot(w/2)/(2w)) ad^2."""
-        return _v_se2_jl_inv(as_vector(tangent, 3, "tangent"))
+    def _left_jacobian_inverse(self, w):
+        return _se2_left_jacobian_inverse(w)
 
-    def apply_transformation(
-        self, element: Float[Array, "... 3 3"], points: Float[Array, "... 2"]
-    ) -> Float[Array, "... 2"]:
-        """R @ p + t for each point (batch shapes broadcast)."""
-        return _v_se2_apply(as_element(element, 3, "element"), as_vector(points, 2, "points"))
+    def _apply(self, m, p):
+        return m[:2, :2] @ p + m[:2, 2]
 
     def sample_uniform(
         self, n_samples: int, key: Array, dtype=None, translation_scale: float = 1.0

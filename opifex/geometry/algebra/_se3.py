@@ -115,64 +115,49 @@ def _vee(m: Float[Array, "4 4"]) -> Float[Array, "6"]:
     return jnp.concatenate([m[:3, 3], w])
 
 
-_v_exp = batched(_exp, "(6)->(4,4)")
-_v_log = batched(_log, "(4,4)->(6)")
-_v_inverse = batched(_inverse, "(4,4)->(4,4)")
-_v_adjoint = batched(_adjoint, "(4,4)->(6,6)")
-_v_hat = batched(_hat, "(6)->(4,4)")
-_v_vee = batched(_vee, "(4,4)->(6)")
-_v_jl = batched(_left_jacobian6, "(6)->(6,6)")
-_v_jl_inv = batched(_left_jacobian6_inverse, "(6)->(6,6)")
 _v_homogeneous = batched(_homogeneous, "(3,3),(3)->(4,4)")
-_v_apply = batched(lambda m, p: m[:3, :3] @ p + m[:3, 3], "(4,4),(3)->(3)")
 
 
 class SE3Group(AbstractMatrixLieGroup):
     """Rigid motions of R^3; elements are (..., 4, 4) homogeneous matrices [[R, t], [0, 1]],
     tangent vectors (..., 6) twists (rho, phi): translation part first, rotation vector last
-    (the order jaxlie and Barfoot use)."""
+    (the order jaxlie and Barfoot use).
+
+    Kernels (Barfoot 2017): exp [[exp(phi), J_l(phi) rho], [0, 1]] (eq. 7.83); log
+    (J_l(phi)^-1 t, log R); adjoint [[R, t^ R], [0, R]] (eq. 7.50); left Jacobian
+    [[J_l(phi), Q(rho, phi)], [0, J_l(phi)]] (eqs. 7.85-7.86) and its block inverse.
+    """
 
     matrix_dim: ClassVar[int] = 4
     tangent_dim: ClassVar[int] = 6
     space_dim: ClassVar[int] = 3
 
-    def exp(self, tangent: Float[Array, "... 6"]) -> Float[Array, "... 4 4"]:
-        """[[exp(phi), J_l(phi) rho], [0, 1]] (Barfoot 2017, eq. 7.83)."""
-        return _v_exp(as_vector(tangent, 6, "tangent"))
+    def _exp(self, w):
+        return _exp(w)
 
-    def log(self, element: Float[Array, "... 4 4"]) -> Float[Array, "... 6"]:
-        """(J_l(phi)^-1 t, phi) with phi = log(R), exact up to a rotation by pi."""
-        return _v_log(as_element(element, 4, "element"))
+    def _log(self, m):
+        return _log(m)
 
-    def inverse(self, element: Float[Array, "... 4 4"]) -> Float[Array, "... 4 4"]:
-        """[[R^T, -R^T t], [0, 1]]."""
-        return _v_inverse(as_element(element, 4, "element"))
+    def _inverse(self, m):
+        return _inverse(m)
 
-    def hat(self, tangent: Float[Array, "... 6"]) -> Float[Array, "... 4 4"]:
-        """Twist -> 4x4 algebra matrix [[phi^, rho], [0, 0]]."""
-        return _v_hat(as_vector(tangent, 6, "tangent"))
+    def _hat(self, w):
+        return _hat(w)
 
-    def vee(self, algebra: Float[Array, "... 4 4"]) -> Float[Array, "... 6"]:
-        """Inverse of `hat`."""
-        return _v_vee(as_element(algebra, 4, "algebra"))
+    def _vee(self, m):
+        return _vee(m)
 
-    def adjoint(self, element: Float[Array, "... 4 4"]) -> Float[Array, "... 6 6"]:
-        """[[R, t^ R], [0, R]] (Barfoot 2017, eq. 7.50)."""
-        return _v_adjoint(as_element(element, 4, "element"))
+    def _adjoint(self, m):
+        return _adjoint(m)
 
-    def left_jacobian(self, tangent: Float[Array, "... 6"]) -> Float[Array, "... 6 6"]:
-        """[[J_l(phi), Q(rho, phi)], [0, J_l(phi)]] (Barfoot 2017, eqs. 7.85-7.86)."""
-        return _v_jl(as_vector(tangent, 6, "tangent"))
+    def _left_jacobian(self, w):
+        return _left_jacobian6(w)
 
-    def left_jacobian_inverse(self, tangent: Float[Array, "... 6"]) -> Float[Array, "... 6 6"]:
-        """Block inverse of `left_jacobian` (no general matrix inversion)."""
-        return _v_jl_inv(as_vector(tangent, 6, "tangent"))
+    def _left_jacobian_inverse(self, w):
+        return _left_jacobian6_inverse(w)
 
-    def apply_transformation(
-        self, element: Float[Array, "... 4 4"], points: Float[Array, "... 3"]
-    ) -> Float[Array, "... 3"]:
-        """R @ p + t for each point (batch shapes broadcast)."""
-        return _v_apply(as_element(element, 4, "element"), as_vector(points, 3, "points"))
+    def _apply(self, m, p):
+        return m[:3, :3] @ p + m[:3, 3]
 
     def sample_uniform(
         self, n_samples: int, key: Array, dtype=None, translation_scale: float = 1.0

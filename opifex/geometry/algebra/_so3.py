@@ -137,16 +137,9 @@ def _shoemake(u: Float[Array, "3"]) -> Float[Array, "4"]:
     return jnp.stack([b * jnp.cos(t2), a * jnp.sin(t1), a * jnp.cos(t1), b * jnp.sin(t2)])
 
 
-_v_exp = batched(so3_exp, "(3)->(3,3)")
-_v_log = batched(_log, "(3,3)->(3)")
 _v_quat = batched(lambda r: safe_normalize(_quaternion_from_matrix(r)), "(3,3)->(4)")
 _v_from_quat = batched(_matrix_from_quaternion, "(4)->(3,3)")
-_v_hat = batched(hat3, "(3)->(3,3)")
-_v_vee = batched(_vee3, "(3,3)->(3)")
-_v_jl = batched(_left_jacobian, "(3)->(3,3)")
-_v_jl_inv = batched(_left_jacobian_inverse, "(3)->(3,3)")
 _v_nearest = batched(_nearest_rotation, "(3,3)->(3,3)")
-_v_apply = batched(lambda r, p: r @ p, "(3,3),(3)->(3)")
 _v_shoemake = jax.vmap(_shoemake)
 
 
@@ -157,49 +150,42 @@ class SO3Group(AbstractMatrixLieGroup):
     `log` is exact at every angle in [0, pi], including pi itself (the axis comes from
     Shepperd's quaternion branch, not from the vanishing antisymmetric part), and both `exp`
     and `log` have finite gradients at the identity.  Quaternions are (w, x, y, z).
+
+    Kernels: exp is Rodrigues' formula; log goes through the quaternion; the adjoint is R;
+    the Jacobians are Barfoot (2017) eq. 7.77: J_l = I + (1 - cos t)/t^2 K + (t - sin t)/t^3 K^2
+    and J_l^-1 = I - K/2 + (1/t^2 - cot(t/2)/(2t)) K^2.
     """
 
     matrix_dim: ClassVar[int] = 3
     tangent_dim: ClassVar[int] = 3
     space_dim: ClassVar[int] = 3
 
-    def exp(self, tangent: Float[Array, "... 3"]) -> Float[Array, "... 3 3"]:
-        """Rotation by |w| about w/|w| (Rodrigues)."""
-        return _v_exp(as_vector(tangent, 3, "tangent"))
+    def _exp(self, w):
+        return so3_exp(w)
 
-    def log(self, element: Float[Array, "... 3 3"]) -> Float[Array, "... 3"]:
-        """Rotation vector with angle in [0, pi] (at pi, one of the two equal answers)."""
-        return _v_log(as_element(element, 3, "element"))
+    def _log(self, m):
+        return _log(m)
 
-    def inverse(self, element: Float[Array, "... 3 3"]) -> Float[Array, "... 3 3"]:
-        """R^T."""
-        return jnp.swapaxes(as_element(element, 3, "element"), -1, -2)
+    def _inverse(self, m):
+        return m.T
 
-    def hat(self, tangent: Float[Array, "... 3"]) -> Float[Array, "... 3 3"]:
-        """Skew matrix K with K @ v == cross(w, v)."""
-        return _v_hat(as_vector(tangent, 3, "tangent"))
+    def _hat(self, w):
+        return hat3(w)
 
-    def vee(self, algebra: Float[Array, "... 3 3"]) -> Float[Array, "... 3"]:
-        """Inverse of `hat` (of the antisymmetric part)."""
-        return _v_vee(as_element(algebra, 3, "algebra"))
+    def _vee(self, m):
+        return _vee3(m)
 
-    def adjoint(self, element: Float[Array, "... 3 3"]) -> Float[Array, "... 3 3"]:
-        """Ad(R) = R: R exp(w) R^T == exp(R w)."""
-        return as_element(element, 3, "element")
+    def _adjoint(self, m):
+        return m  # R exp(w) R^T == exp(R w)
 
-    def left_jacobian(self, tangent: Float[Array, "... 3"]) -> Float[Array, "... 3 3"]:
-        """I + (1 - cos t)/t^2 K + (t - sin t)/t^3 K^2 (Barfoot 2017, eq. 7.77)."""
-        return _v_jl(as_vector(tangent, 3, "tangent"))
+    def _left_jacobian(self, w):
+        return _left_jacobian(w)
 
-    def left_jacobian_inverse(self, tangent: Float[Array, "... 3"]) -> Float[Array, "... 3 3"]:
-        """I - K/2 + (1/t^2 - cot(t/2)/(2t)) K^2 (Barfoot 2017, eq. 7.77)."""
-        return _v_jl_inv(as_vector(tangent, 3, "tangent"))
+    def _left_jacobian_inverse(self, w):
+        return _left_jacobian_inverse(w)
 
-    def apply_transformation(
-        self, element: Float[Array, "... 3 3"], points: Float[Array, "... 3"]
-    ) -> Float[Array, "... 3"]:
-        """R @ p for each point (batch shapes broadcast)."""
-        return _v_apply(as_element(element, 3, "element"), as_vector(points, 3, "points"))
+    def _apply(self, m, p):
+        return m @ p
 
     def sample_uniform(self, n_samples: int, key: Array, dtype=None) -> Float[Array, "s 3 3"]:
         """`n_samples` Haar-uniform rotations (Shoemake's uniform quaternions)."""
