@@ -158,3 +158,24 @@ def test_guide_manifold_topology_and_pde_blocks_print_correct_values():
     assert "Generated 1000 collocation points" in text
     colloc = ns["collocation_points"]
     assert bool(ns["slotted_annulus"].contains(colloc).all())
+
+
+@pytest.mark.skipif(not GUIDE.exists(), reason="shared guide not present beside the checkout")
+def test_guide_graph_operator_block_runs_on_the_guide_graph():
+    import jax
+
+    blocks = _blocks(GUIDE.read_text())
+    namespace: dict = {"__name__": "__main__"}
+    with contextlib.redirect_stdout(io.StringIO()):
+        for name in [
+            "2D Basic Shapes",
+            "Molecular System Definition",  # defines water_positions
+            "Graph Structures for Scientific Computing",
+            "Graph Neural Operators",
+        ]:
+            exec(compile(blocks[name], f"<guide: {name}>", "exec"), namespace)
+    graph = namespace["molecular_graph"]
+    # water at cutoff 2.0: every ordered pair of the 3 atoms is an edge
+    assert graph.edges.shape == (6, 2) and graph.edge_features.shape == (6, 4)
+    out = namespace["graph_operator"](graph)
+    assert out.shape == (3, 3) and bool(jax.numpy.isfinite(out).all())

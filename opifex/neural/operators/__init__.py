@@ -1,0 +1,1 @@
+"""Neural operators built on opifex geometry (flax.nnx)."""
