@@ -1,7 +1,18 @@
 """fitting: differentiable optimisation on top of opifex geometries.
 
-The solvers (shape fitting, molecular relaxation, operator training, inverse design) are
-built in later milestones; this package currently provides the command-line entry point.
+`fit_shape` fits a geometry's parameters to a point cloud (optimistix, optax or jaxopt
+solvers; constraints by reparameterisation; robust losses); `fitting.constraints` and
+`fitting.losses` hold the building blocks.  jaxopt is imported only when a jaxopt solver is
+passed, so `import fitting` stays free of its deprecation warning.
 """
+
+from . import constraints as constraints, losses as losses
+from ._fit import fit_shape as fit_shape
+from ._result import (
+    FitResult as FitResult,
+    Identifiability as Identifiability,
+    load_geometry as load_geometry,
+    load_parameters as load_parameters,
+)
 
 __version__ = "0.1.0"

@@ -1,0 +1,48 @@
+"""The one place that touches jaxopt (optional, unmaintained upstream; never load-bearing).
+
+Imported only when a jaxopt solver object is passed to `fit_shape`, because importing jaxopt
+emits a DeprecationWarning.  The user's solver is a configured template: its objective is
+replaced by ours with `dataclasses.replace`, so `jaxopt.LevenbergMarquardt(residual_fun=None,
+tol=1e-10)` or `jaxopt.LBFGS(fun=None)` carry the options, and `maxiter` comes from
+`max_steps`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import jax.numpy as jnp
+import optimistix as optx
+from jax.flatten_util import ravel_pytree
+
+from ._solvers import SolveOutput
+
+
+def solve_jaxopt(residuals: Callable, solver: Any, y0, max_steps: int, atol: float) -> SolveOutput:
+    """Run a jaxopt least-squares solver (has `residual_fun`) or minimiser (has `fun`)."""
+    # jaxopt's LevenbergMarquardt needs a flat vector of parameters
+    flat0, unravel = ravel_pytree(y0)
+    fields = {f.name for f in dataclasses.fields(solver)}
+    if "residual_fun" in fields:
+        configured = dataclasses.replace(
+            solver, residual_fun=lambda v: residuals(unravel(v), None), maxiter=max_steps
+        )
+    elif "fun" in fields:
+
+        def objective(v):
+            r = residuals(unravel(v), None)
+            return 0.5 * jnp.sum(r * r)
+
+        configured = dataclasses.replace(solver, fun=objective, maxiter=max_steps)
+    else:
+        raise ValueError(
+            f"jaxopt solver {type(solver).__name__} has neither residual_fun nor fun; pass a "
+            "least-squares solver (LevenbergMarquardt, GaussNewton) or a minimiser (LBFGS, ...)"
+        )
+    v, state = configured.run(flat0)
+    converged = state.error <= configured.tol
+    failed = optx.RESULTS.nonlinear_max_steps_reached._value
+    code = jnp.where(converged, 0, failed).astype(jnp.int32)
+    return SolveOutput(unravel(v), code, jnp.asarray(state.iter_num, jnp.int32))
