@@ -1,5 +1,5 @@
-"""The built-in demonstration: exact distances, CSG set logic and uniform sampling, checked
-against closed forms and printed as a short report."""
+"""The built-in demonstration: exact distances, CSG set logic, uniform sampling and a CSG
+shape fit from noisy samples, checked against closed forms and printed as a short report."""
 
 from __future__ import annotations
 
@@ -104,6 +104,39 @@ def run_demo(n_points: int = 100_000, seed: int = 0) -> int:
     print(
         _row(
             "skewed cell, cutoff 5: directed pairs (all images)", float(graph.n_edges), float(brute)
+        )
+    )
+
+    # the main job: recover the slotted annulus from noisy samples of its boundary
+    from ._fit import fit_shape
+
+    k_pts, k_noise = jax.random.split(jax.random.fold_in(key, 1))
+    n_fit = min(n_points, 10_000)
+    data = slotted.sample_boundary(n_fit, k_pts)
+    data = data + 1e-3 * jax.random.normal(k_noise, data.shape, data.dtype)
+    guess = difference(
+        difference(
+            Circle(center=jnp.array([0.1, -0.1]), radius=1.7),
+            Circle(center=jnp.array([-0.05, 0.05]), radius=1.0),
+        ),
+        Rectangle(center=jnp.array([0.05, 0.0]), width=0.6, height=2.6),
+    )
+    fit = fit_shape(guess, data)
+    g = fit.geometry
+    print(
+        f"fitting: slotted annulus from {n_fit} boundary samples with noise 1e-3, "
+        f"{fit.steps} LM steps, {fit.message}; compile {fit.compile_time:.2f} s, "
+        f"solve {fit.solve_time * 1e3:.1f} ms"
+    )
+    print(f"  {'parameter':<46s} {'fitted':>12s} {'truth':>12s} {'|error|':>10s}")
+    print(_row("fit: outer radius", float(g.a.a.radius), 2.0))
+    print(_row("fit: hole radius", float(g.a.b.radius), 0.8))
+    print(_row("fit: slot width", float(g.b.width), 0.4))
+    print(_row("fit: slot height", float(g.b.height), 3.0))
+    print(_row("fit: outer centre x", float(g.a.a.center[0]), 0.0))
+    print(
+        _row(
+            "fit: mean |distance| of the data", fit.mean_abs_distance, 1e-3 * math.sqrt(2 / math.pi)
         )
     )
 

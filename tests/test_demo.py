@@ -15,6 +15,12 @@ def test_demo_runs_and_matches_truth(capsys):
     for line in rows:
         label = line[:48]
         error = float(line.split()[-1])
-        # exact quantities to round-off; Monte-Carlo shares within a few percent
-        limit = 0.05 if "share" in label or "length" in label else 1e-5
+        # exact quantities to round-off; Monte-Carlo shares within a few percent; fitted
+        # parameters from 4000 samples with noise 1e-3 within a few noise/sqrt(n) (float32)
+        if "share" in label or "length" in label:
+            limit = 0.05
+        elif "fit:" in label:
+            limit = 1e-3
+        else:
+            limit = 1e-5
         assert error <= limit, line
