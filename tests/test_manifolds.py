@@ -24,7 +24,10 @@ MANIFOLDS = {
     "ball3_c0.7": HyperbolicManifold(dim=3, curvature=-0.7),
     "euclid3": EuclideanManifold(dim=3),
 }
-IDS = list(MANIFOLDS)
+# the parametrised checks run on a non-unit radius and a non-unit curvature (a unit sphere or
+# ball is their special case, and the 2-sphere is the guide's, tested in test_guide_block) to
+# keep the compile-bound file fast
+IDS = ["sphere3_r2.5", "ball3_c0.7", "euclid3"]
 # the costly derivative checks run on one curved manifold of each kind (non-unit radius and
 # curvature); the Euclidean kernels are one-liners covered by the cheaper tests
 DERIV_IDS = ["sphere3_r2.5", "ball3_c0.7"]
