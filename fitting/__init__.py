@@ -2,12 +2,21 @@
 
 `fit_shape` fits a geometry's parameters to a point cloud (optimistix, optax or jaxopt
 solvers; constraints by reparameterisation; robust losses); `fitting.constraints` and
-`fitting.losses` hold the building blocks.  jaxopt is imported only when a jaxopt solver is
-passed, so `import fitting` stays free of its deprecation warning.
+`fitting.losses` hold the building blocks.  `fit_circle_algebraic`, `init_box`, ... give
+closed-form starting guesses and `ransac_primitives` finds several primitives in one cloud.
+jaxopt is imported only when a jaxopt solver is passed, so `import fitting` stays free of its
+deprecation warning.
 """
 
 from . import constraints as constraints, losses as losses
 from ._fit import fit_shape as fit_shape
+from ._init_shapes import (
+    fit_circle_algebraic as fit_circle_algebraic,
+    fit_sphere_algebraic as fit_sphere_algebraic,
+    init_box as init_box,
+    init_cylinder as init_cylinder,
+)
+from ._ransac import RansacResult as RansacResult, ransac_primitives as ransac_primitives
 from ._result import (
     FitResult as FitResult,
     Identifiability as Identifiability,
