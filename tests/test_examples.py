@@ -25,3 +25,15 @@ def test_poisson_example_solves_the_manufactured_problem(capsys):
     for name, exact in [("wall", 2 * 3.141592653589793), ("symmetry", 1.44041), ("hole", 2.73886)]:
         line = next(li for li in out.splitlines() if f"'{name}'" in li)
         assert abs(float(line.split()[-1]) - exact) / exact < 0.05
+
+
+def test_fit_example_recovers_the_slotted_annulus(tmp_path, capsys):
+    out = tmp_path / "fit.svg"
+    errors = _load("fit_slotted_annulus").main(["--out", str(out)])
+    # 3600 samples with noise 1e-3 and 10% outliers under a Cauchy loss
+    assert max(errors.values()) < 1e-3, errors
+    svg = out.read_text()
+    assert svg.startswith("<svg") and svg.rstrip().endswith("</svg>")
+    for color in ("#999", "#e69f00", "#0072b2"):
+        assert svg.count(f'fill="{color}"') >= 3000
+    assert "converged" in capsys.readouterr().out
