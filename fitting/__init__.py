@@ -4,18 +4,22 @@
 solvers; constraints by reparameterisation; robust losses); `fitting.constraints` and
 `fitting.losses` hold the building blocks.  `fit_circle_algebraic`, `init_box`, ... give
 closed-form starting guesses and `ransac_primitives` finds several primitives in one cloud.
+`fit_parameters` is the differentiable fit (implicit gradients with respect to the data),
+`fit_multistart` a batched multi-start, `shard_points` lays points out across devices.
 jaxopt is imported only when a jaxopt solver is passed, so `import fitting` stays free of its
 deprecation warning.
 """
 
 from . import constraints as constraints, losses as losses
 from ._fit import fit_shape as fit_shape
+from ._implicit import fit_parameters as fit_parameters
 from ._init_shapes import (
     fit_circle_algebraic as fit_circle_algebraic,
     fit_sphere_algebraic as fit_sphere_algebraic,
     init_box as init_box,
     init_cylinder as init_cylinder,
 )
+from ._multistart import fit_multistart as fit_multistart
 from ._ransac import RansacResult as RansacResult, ransac_primitives as ransac_primitives
 from ._result import (
     FitResult as FitResult,
@@ -23,5 +27,6 @@ from ._result import (
     load_geometry as load_geometry,
     load_parameters as load_parameters,
 )
+from ._sharding import points_mesh as points_mesh, shard_points as shard_points
 
 __version__ = "0.1.0"

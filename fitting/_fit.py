@@ -16,7 +16,7 @@ compile time is reported apart from the solve time.
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, NamedTuple
 
 import equinox as eqx
 import jax
@@ -45,6 +45,16 @@ _TRACES = {"solve": 0}  # incremented at trace time: lets tests prove there was 
 def _check_cloud(x: ArrayLike | None, dim: int, name: str, allow_empty: bool) -> Array | None:
     if x is None:
         return None
+    if isinstance(x, jax.core.Tracer):
+        # traced data (`fit_parameters` under jit/grad): static shape checks only; the values
+        # cannot be inspected on the host
+        if not jnp.issubdtype(x.dtype, jnp.number) or x.ndim != 2 or x.shape[1] != dim:
+            raise ValueError(
+                f"{name} must have shape (n, {dim}) for a {dim}D geometry, got {x.shape}"
+            )
+        if x.shape[0] == 0 and not allow_empty:
+            raise ValueError(f"{name} is empty: need at least one point")
+        return x
     arr = np.asarray(x)
     if not np.issubdtype(arr.dtype, np.number):
         raise ValueError(f"{name} must be a numeric array of shape (n, {dim})")
@@ -143,7 +153,12 @@ def _chamfer(x: Float[Array, "n d"], s: Float[Array, "m d"]) -> Array:
 def _compiled(name: str, fn, config, dyn):
     """AOT-compiled `fn(config, dyn)` from the module-level cache; (callable, compile seconds)."""
     leaves, treedef = jax.tree_util.tree_flatten(dyn)
-    avals = tuple((np.shape(x), jnp.result_type(x)) for x in leaves)
+    # the sharding is part of the key: an executable compiled for one layout of the points
+    # (one device, or `shard_points` over a mesh) rejects another
+    avals = tuple(
+        (np.shape(x), jnp.result_type(x), x.sharding if isinstance(x, jax.Array) else None)
+        for x in leaves
+    )
     key = (name, tuple(sorted(config.items(), key=lambda kv: kv[0])), treedef, avals)
     hit = _COMPILED.get(key)
     if hit is not None:
@@ -202,6 +217,69 @@ def fit_shape(
     Returns:
         A `FitResult`.
     """
+    prep = prepare(
+        geometry,
+        points,
+        solver=solver,
+        params=params,
+        constraints=constraints,
+        loss=loss,
+        loss_scale=loss_scale,
+        normals=normals,
+        inside=inside,
+        outside=outside,
+        max_steps=max_steps,
+        rtol=rtol,
+        atol=atol,
+        chamfer=chamfer,
+    )
+    solve, compile_time = _compiled("solve", _solve, prep.config, prep.dyn)
+    t0 = time.perf_counter()
+    fitted, code, steps, cost, finite = jax.block_until_ready(solve(prep.dyn))
+    solve_time = time.perf_counter() - t0
+    return finish(
+        prep,
+        fitted,
+        code,
+        steps,
+        cost,
+        finite,
+        compile_time,
+        solve_time,
+        throw,
+        identifiability_rtol,
+    )
+
+
+class Prepared(NamedTuple):
+    """A validated fit problem: hashable `config`, array pytree `dyn` (see `_compiled`)."""
+
+    config: dict[str, Any]
+    dyn: dict[str, Any]
+    resolved: _params.Resolved
+    leaves: list[Array]
+    labelled: bool  # both inside and outside given: IoU is defined
+
+
+def prepare(
+    geometry: AbstractGeometry,
+    points: Any,
+    *,
+    solver: Any,
+    params: Any,
+    constraints: Any,
+    loss: str | AbstractLoss,
+    loss_scale: Any,
+    normals: Any,
+    inside: Any,
+    outside: Any,
+    max_steps: int,
+    rtol: float,
+    atol: float,
+    chamfer: bool,
+) -> Prepared:
+    """Validate the arguments of a fit (ValueError before any work) and split them into the
+    static configuration and the array data.  `points` and `loss_scale` may be tracers."""
     if not isinstance(geometry, AbstractGeometry):
         raise ValueError(f"geometry must be an opifex geometry, got {type(geometry).__name__}")
     dim = geometry.dim
@@ -213,7 +291,9 @@ def fit_shape(
     outs = _check_cloud(outside, dim, "outside", allow_empty=False)
     if not (isinstance(max_steps, int) and max_steps >= 1):
         raise ValueError(f"max_steps must be a positive int, got {max_steps!r}")
-    if not (np.isfinite(loss_scale) and loss_scale > 0):
+    if not isinstance(loss_scale, jax.core.Tracer) and not (
+        np.ndim(loss_scale) == 0 and np.isfinite(loss_scale) and loss_scale > 0
+    ):
         raise ValueError(f"loss_scale must be a positive number, got {loss_scale!r}")
     loss_obj = as_loss(loss)
     solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol) if solver is None else solver
@@ -247,20 +327,33 @@ def fit_shape(
         "outside": cast(outs),
         "scale": jnp.asarray(loss_scale, dtype),
     }
-    solve, compile_time = _compiled("solve", _solve, config, dyn)
-    t0 = time.perf_counter()
-    fitted, code, steps, cost, finite = jax.block_until_ready(solve(dyn))
-    solve_time = time.perf_counter() - t0
+    return Prepared(config, dyn, resolved, leaves, ins is not None and outs is not None)
+
+
+def finish(
+    prep: Prepared,
+    fitted: AbstractGeometry,
+    code: Any,
+    steps: Any,
+    cost: Any,
+    finite: Any,
+    compile_time: float,
+    solve_time: float,
+    throw: bool,
+    identifiability_rtol: float,
+    caller: str = "fit_shape",
+) -> FitResult:
+    """Metrics and identifiability at `fitted` (one more cached compiled call): the result."""
     code, steps = int(code), int(steps)
     success = code == 0 and bool(finite)
     msg = _solvers.message(code) if bool(finite) else "non-finite residuals at the solution"
     if throw and not success:
-        raise RuntimeError(f"fit_shape failed after {steps} steps: {msg}")
-    diag_dyn = dict(dyn, fitted=fitted)
-    diagnose, _ = _compiled("diagnose", _diagnose, config, diag_dyn)
+        raise RuntimeError(f"{caller} failed after {steps} steps: {msg}")
+    diag_dyn = dict(prep.dyn, fitted=fitted)
+    diagnose, _ = _compiled("diagnose", _diagnose, prep.config, diag_dyn)
     jac, d, mean_d, max_d, chamfer_value, iou = diagnose(diag_dyn)
     report = identifiability(
-        _params.component_names(resolved, leaves), jac, float(identifiability_rtol)
+        _params.component_names(prep.resolved, prep.leaves), jac, float(identifiability_rtol)
     )
     return FitResult(
         geometry=fitted,
@@ -272,11 +365,11 @@ def fit_shape(
         mean_abs_distance=float(mean_d),
         max_abs_distance=float(max_d),
         chamfer=float(chamfer_value),
-        iou=None if ins is None or outs is None else float(iou),
+        iou=float(iou) if prep.labelled else None,
         compile_time=compile_time,
         solve_time=solve_time,
         identifiability=report,
-        parameter_names=resolved.names,
+        parameter_names=prep.resolved.names,
     )
 
 

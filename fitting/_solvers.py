@@ -91,19 +91,36 @@ def _optax_loop(
 
 
 def solve(
-    residuals: Callable, solver: Any, y0, max_steps: int, rtol: float, atol: float
+    residuals: Callable,
+    solver: Any,
+    y0,
+    max_steps: int,
+    rtol: float,
+    atol: float,
+    adjoint: optx.AbstractAdjoint | None = None,
 ) -> SolveOutput:
-    """Minimise 0.5 * |residuals(y)|^2 from `y0` with `solver` (traceable)."""
+    """Minimise 0.5 * |residuals(y)|^2 from `y0` with `solver` (traceable).
+
+    `adjoint` (optimistix solvers only; default optimistix's own) decides how the solution is
+    differentiated: `fitting.fit_parameters` passes an `ImplicitAdjoint` with a least-squares
+    linear solver.
+    """
     k = kind(solver)
+    extra = {} if adjoint is None else {"adjoint": adjoint}
+    if adjoint is not None and k not in ("least_squares", "minimise"):
+        raise ValueError(
+            "differentiating through a fit needs an optimistix least-squares solver or "
+            f"minimiser (implicit adjoint), got {type(solver).__name__}"
+        )
     if k == "least_squares":
-        sol = optx.least_squares(residuals, solver, y0, max_steps=max_steps, throw=False)
+        sol = optx.least_squares(residuals, solver, y0, max_steps=max_steps, throw=False, **extra)
     elif k == "minimise":
 
         def objective(y, args):
             r = residuals(y, args)
             return 0.5 * jnp.sum(r * r)
 
-        sol = optx.minimise(objective, solver, y0, max_steps=max_steps, throw=False)
+        sol = optx.minimise(objective, solver, y0, max_steps=max_steps, throw=False, **extra)
     elif k == "optax":
         return _optax_loop(residuals, solver, y0, max_steps, rtol, atol)
     else:
