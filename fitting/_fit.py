@@ -26,6 +26,7 @@ import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float
 
 from opifex.geometry import AbstractGeometry
+from opifex.geometry._validation import check_int
 
 from . import _params, _solvers
 from ._result import FitResult, identifiability
@@ -289,8 +290,7 @@ def prepare(
         raise ValueError(f"normals must have the shape of points {pts.shape}, got {nrm.shape}")
     ins = _check_cloud(inside, dim, "inside", allow_empty=False)
     outs = _check_cloud(outside, dim, "outside", allow_empty=False)
-    if not (isinstance(max_steps, int) and max_steps >= 1):
-        raise ValueError(f"max_steps must be a positive int, got {max_steps!r}")
+    check_int(max_steps, "max_steps")
     if not isinstance(loss_scale, jax.core.Tracer) and not (
         np.ndim(loss_scale) == 0 and np.isfinite(loss_scale) and loss_scale > 0
     ):

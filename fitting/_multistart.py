@@ -21,6 +21,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray
 
 from opifex.geometry import AbstractGeometry
+from opifex.geometry._validation import check_int
 
 from . import _fit, _params
 from ._result import FitResult
@@ -90,8 +91,7 @@ def fit_multistart(
         The `FitResult` of the best start (its `steps` are that start's; `solve_time` is the
         whole batch's).
     """
-    if not (isinstance(n_starts, int) and n_starts >= 1):
-        raise ValueError(f"n_starts must be a positive int, got {n_starts!r}")
+    check_int(n_starts, "n_starts")
     if not callable(perturbation) and not (
         np.ndim(perturbation) == 0 and np.isfinite(perturbation) and perturbation >= 0
     ):

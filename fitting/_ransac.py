@@ -36,6 +36,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, PRNGKeyArray
 
 from opifex.geometry import AbstractGeometry, Circle, Sphere
 from opifex.geometry._numerics import eps
+from opifex.geometry._validation import check_int
 
 from ._fit import fit_shape
 from ._init_shapes import _cloud, taubin_ball
@@ -170,12 +171,9 @@ def ransac_primitives(
             raise ValueError(f"kinds must contain names from {sorted(_KINDS)}, got {kind!r}")
         if _KINDS[kind][0] != dim:
             raise ValueError(f"kind {kind!r} needs {_KINDS[kind][0]}D points, got {dim}D points")
-    if not (isinstance(n_primitives, int) and n_primitives >= 1):
-        raise ValueError(f"n_primitives must be a positive int, got {n_primitives!r}")
-    if not (isinstance(n_hypotheses, int) and n_hypotheses >= 1):
-        raise ValueError(f"n_hypotheses must be a positive int, got {n_hypotheses!r}")
-    if not (isinstance(n_score, int) and n_score >= 1):
-        raise ValueError(f"n_score must be a positive int, got {n_score!r}")
+    check_int(n_primitives, "n_primitives")
+    check_int(n_hypotheses, "n_hypotheses")
+    check_int(n_score, "n_score")
     if not (np.isfinite(threshold) and threshold > 0):
         raise ValueError(f"threshold must be a positive number, got {threshold!r}")
     if n < dim + 1:

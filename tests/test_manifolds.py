@@ -514,9 +514,9 @@ def test_guide_block():
 @pytest.mark.parametrize(
     "make, match",
     [
-        (lambda: SphericalManifold(dim=0), "dim must be a Python int >= 1"),
-        (lambda: SphericalManifold(dim=2.0), "dim must be a Python int"),
-        (lambda: SphericalManifold(dim=True), "dim must be a Python int"),
+        (lambda: SphericalManifold(dim=0), "dim must be a positive int"),
+        (lambda: SphericalManifold(dim=2.0), "dim must be a positive int"),
+        (lambda: SphericalManifold(dim=True), "dim must be a positive int"),
         (lambda: SphericalManifold(dim=2, radius=-1.0), "radius must be positive"),
         (lambda: SphericalManifold(dim=2, radius=jnp.ones(2)), "radius must have shape"),
         (lambda: HyperbolicManifold(dim=2, curvature=1.0), "curvature must be negative"),

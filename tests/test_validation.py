@@ -74,7 +74,7 @@ def test_bad_points_and_sizes():
     with pytest.raises(ValueError, match=r"points must have shape"):
         c.contains(jnp.zeros((4, 3)))
     for bad in (0, -5, 2.5, True):
-        with pytest.raises(ValueError, match="n_points must be a positive Python int"):
+        with pytest.raises(ValueError, match="n_points must be a positive int"):
             c.sample_boundary(bad, jax.random.PRNGKey(0))
 
 

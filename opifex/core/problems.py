@@ -18,16 +18,11 @@ from jaxtyping import Array, Float, PRNGKeyArray
 
 from ..geometry import AbstractGeometry, MolecularGeometry, boundary_tags
 from ..geometry._base import BoundarySample
+from ..geometry._validation import check_int
 from ..geometry.csg import tagged_boundary_quadrature
 from .conditions import AbstractBoundaryCondition
 
 SPACE_NAMES = ("x", "y", "z")
-
-
-def _check_positive_int(n, name: str) -> int:
-    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
-        raise ValueError(f"{name} must be a positive Python int, got {n!r}")
-    return int(n)
 
 
 def _check_parameters(parameters) -> dict:
@@ -138,7 +133,7 @@ class PDEProblem:
     # ---------------------------------------------------------------- sampling
     def generate_collocation_points(self, n_points: int, key: PRNGKeyArray) -> Float[Array, "n d"]:
         """`n_points` interior points uniform in area/volume (and uniform in time)."""
-        n = _check_positive_int(n_points, "n_points")
+        n = check_int(n_points, "n_points")
         k_space, k_time = jax.random.split(key)
         return self._with_time(self.geometry.sample_interior(n, k_space), k_time)
 
@@ -149,7 +144,7 @@ class PDEProblem:
         into `boundary_conditions`), with outward normals and weights summing to the part's
         measure (times the time span for time-dependent problems)."""
         bc = self.boundary_conditions[condition] if isinstance(condition, int) else condition
-        n = _check_positive_int(n_points, "n_points")
+        n = check_int(n_points, "n_points")
         k_space, k_time = jax.random.split(key)
         s = tagged_boundary_quadrature(self.geometry, bc.boundary, n, k_space)
         if not self.time_dependent:
@@ -161,7 +156,7 @@ class PDEProblem:
         """Interior points at the initial time t0 (time-dependent problems only)."""
         if not self.time_dependent:
             raise ValueError("sample_initial needs a time-dependent problem")
-        n = _check_positive_int(n_points, "n_points")
+        n = check_int(n_points, "n_points")
         return self._with_time(self.geometry.sample_interior(n, key), key, self.time_domain[0])
 
     # ---------------------------------------------------------------- residuals
@@ -266,7 +261,7 @@ class QuantumProblem:
             raise ValueError(f"charge {charge} leaves a negative number of electrons")
         if multiplicity is None:
             multiplicity = 1 if n_electrons % 2 == 0 else 2
-        mult = _check_positive_int(multiplicity, "multiplicity")
+        mult = check_int(multiplicity, "multiplicity")
         if (n_electrons - (mult - 1)) % 2 or mult - 1 > n_electrons:
             raise ValueError(
                 f"multiplicity {mult} is impossible for {n_electrons} electrons (2S must have "

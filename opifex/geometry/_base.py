@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import abc
 import functools
-import numbers
 from typing import NamedTuple
 
 import equinox as eqx
@@ -23,6 +22,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Bool, Float, PRNGKeyArray
 
 from ._numerics import as_float_array, safe_normalize
+from ._validation import check_int
 
 
 class BoundarySample(NamedTuple):
@@ -45,9 +45,7 @@ def _check_points(geometry: AbstractGeometry, x: ArrayLike) -> Array:
 
 
 def _check_n_points(n_points) -> int:
-    if isinstance(n_points, bool) or not isinstance(n_points, numbers.Integral) or n_points < 1:
-        raise ValueError(f"n_points must be a positive Python int, got {n_points!r}")
-    return int(n_points)
+    return check_int(n_points, "n_points")
 
 
 # Plain `jax.jit` (not `eqx.filter_jit`): every leaf of a geometry is an array (converters

@@ -7,6 +7,9 @@ derivative never produces NaN that `jnp.where` would then multiply by zero and k
 
 from __future__ import annotations
 
+import re
+from collections.abc import Callable
+
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
@@ -104,6 +107,33 @@ def vmin(x: Array, keepdims: bool = False) -> Array:
 def vdot(a: Array, b: Array) -> Array:
     """Dot product over the last axis (unrolled when short)."""
     return vsum(a * b)
+
+
+def safe_sqrt(x: Array) -> Array:
+    """sqrt with value and derivative 0 (not inf) at x <= 0 (double where)."""
+    ok = x > 0
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, x, 1.0)), 0.0)
+
+
+def core_ndims(signature: str) -> list[int]:
+    """Core ranks of the inputs of a `jnp.vectorize` signature: "(n,n),(d)->(d)" -> [2, 1]."""
+    inputs = signature.split("->")[0]
+    return [len([d for d in dims.split(",") if d]) for dims in re.findall(r"\(([^)]*)\)", inputs)]
+
+
+def batched_call(kernel: Callable, signature: str, *args: Array) -> Array:
+    """Apply a one-item kernel to arrays with leading batch dimensions.
+
+    `jnp.vectorize` does the lifting; the batch dimensions of the arguments are broadcast to a
+    common shape explicitly first, so mixed ranks (one transform, many points) also work under
+    `jax_numpy_rank_promotion="raise"`.
+    """
+    core = core_ndims(signature)
+    batch = jnp.broadcast_shapes(*[a.shape[: a.ndim - k] for a, k in zip(args, core, strict=True)])
+    args = [
+        jnp.broadcast_to(a, batch + a.shape[a.ndim - k :]) for a, k in zip(args, core, strict=True)
+    ]
+    return jnp.vectorize(kernel, signature=signature)(*args)
 
 
 def safe_norm(x: Float[Array, "... d"], axis: int = -1, keepdims: bool = False) -> Array:

@@ -8,6 +8,7 @@ message instead of silently producing NaN.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Callable
 
 import equinox as eqx
@@ -21,6 +22,15 @@ from ._numerics import as_float_array
 
 def is_traced(x) -> bool:
     return isinstance(x, jax.core.Tracer)
+
+
+def check_int(value, name: str, minimum: int = 1) -> int:
+    """A static Python (or NumPy) integer >= `minimum`, bools rejected; else ValueError."""
+    ok = isinstance(value, numbers.Integral) and not isinstance(value, bool) and value >= minimum
+    if not ok:
+        want = "a positive int" if minimum == 1 else f"an int >= {minimum}"
+        raise ValueError(f"{name} must be {want}, got {value!r}")
+    return int(value)
 
 
 def check_shape(value: Array, expected: tuple, name: str) -> None:

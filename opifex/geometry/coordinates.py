@@ -23,7 +23,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._numerics import as_float_array
+from ._numerics import as_float_array, safe_sqrt
 from .algebra import SO3Group
 from .algebra._lie import batched
 from .algebra._rotations import rotation_matrix_2d
@@ -50,9 +50,7 @@ def _points(x: ArrayLike, d: int, name: str = "points") -> Array:
 
 def _hypot(a: Array, b: Array) -> Array:
     """sqrt(a^2 + b^2) with derivative 0 at (0, 0) instead of NaN."""
-    sq = a * a + b * b
-    ok = sq > 0
-    return jnp.where(ok, jnp.sqrt(jnp.where(ok, sq, 1.0)), 0.0)
+    return safe_sqrt(a * a + b * b)
 
 
 def _atan2(y: Array, x: Array) -> Array:

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import abc
 import functools
-import re
 from collections.abc import Callable
 from typing import ClassVar
 
@@ -26,7 +25,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from .._numerics import as_float_array, eps
+from .._numerics import as_float_array, batched_call, eps
 
 
 def as_element(x: ArrayLike, n: int, name: str) -> Array:
@@ -43,23 +42,6 @@ def as_vector(x: ArrayLike, k: int, name: str) -> Array:
     if a.ndim < 1 or a.shape[-1] != k:
         raise ValueError(f"{name} must have shape (..., {k}), got shape {a.shape}")
     return a
-
-
-def batched_call(kernel: Callable, signature: str, *args: Array) -> Array:
-    """Apply a one-element kernel to arrays with leading batch dimensions.
-
-    `jnp.vectorize` does the lifting; the batch dimensions of the arguments are broadcast to a
-    common shape explicitly first, so mixed ranks (one transform, many points) work under
-    `jax_numpy_rank_promotion="raise"` too.
-    """
-    inputs = signature.split("->")[0]
-    core = [len([d for d in dims.split(",") if d]) for dims in re.findall(r"\(([^)]*)\)", inputs)]
-    shapes = [a.shape[: a.ndim - k] for a, k in zip(args, core, strict=True)]
-    batch = jnp.broadcast_shapes(*shapes)
-    args = [
-        jnp.broadcast_to(a, batch + a.shape[a.ndim - k :]) for a, k in zip(args, core, strict=True)
-    ]
-    return jnp.vectorize(kernel, signature=signature)(*args)
 
 
 def batched(kernel: Callable, signature: str) -> Callable:

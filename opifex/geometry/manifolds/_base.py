@@ -13,34 +13,12 @@ from __future__ import annotations
 
 import abc
 import functools
-import numbers
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Bool, Float, PRNGKeyArray
 
-from .._numerics import as_float_array, eps
-
-
-def check_dim(dim, name: str = "dim", minimum: int = 1) -> int:
-    """Static check: `dim` must be a Python int >= `minimum` (bools rejected)."""
-    if isinstance(dim, bool) or not isinstance(dim, numbers.Integral) or dim < minimum:
-        raise ValueError(f"{name} must be a Python int >= {minimum}, got {dim!r}")
-    return int(dim)
-
-
-def check_n_points(n_points) -> int:
-    """Static check: `n_points` must be a positive Python int."""
-    if isinstance(n_points, bool) or not isinstance(n_points, numbers.Integral) or n_points < 1:
-        raise ValueError(f"n_points must be a positive Python int, got {n_points!r}")
-    return int(n_points)
-
-
-def safe_sqrt(x: Array) -> Array:
-    """sqrt with derivative 0 (not inf) at x <= 0 (double where)."""
-    ok = x > 0
-    return jnp.where(ok, jnp.sqrt(jnp.where(ok, x, 1.0)), 0.0)
+from .._numerics import as_float_array, batched_call, core_ndims, eps, safe_sqrt
 
 
 def taylor_threshold(dtype) -> float:
@@ -57,7 +35,7 @@ def taylor_threshold(dtype) -> float:
 # argument (its radius or curvature are array leaves, `dim` is static in the treedef).
 @functools.partial(jax.jit, static_argnums=(0, 1))
 def _vectorized(name: str, signature: str, manifold: AbstractManifold, *args: Array) -> Array:
-    return jnp.vectorize(getattr(manifold, name), signature=signature)(*args)
+    return batched_call(getattr(manifold, name), signature, *args)
 
 
 class AbstractManifold(eqx.Module):
@@ -139,21 +117,12 @@ class AbstractManifold(eqx.Module):
     # ---------------------------------------------------------------- batching plumbing
     def _call(self, name: str, signature: str, *args: ArrayLike) -> Array:
         arrays = [as_float_array(a) for a in args]
-        cores = [c.split(",") if c else [] for c in signature.split("->")[0][1:-1].split("),(")]
-        batch = []
-        for a, core in zip(arrays, cores, strict=True):
-            k = len(core)
+        for a, k in zip(arrays, core_ndims(signature), strict=True):
             if k and (a.ndim < k or a.shape[-1] != self.ambient_dim):
                 raise ValueError(
                     f"{name.lstrip('_')}: arguments must have shape (..., {self.ambient_dim}) "
                     f"for a {type(self).__name__} in R^{self.ambient_dim}, got shape {a.shape}"
                 )
-            batch.append(a.shape[: a.ndim - k])
-        shape = jnp.broadcast_shapes(*batch)
-        arrays = [
-            jnp.broadcast_to(a, shape + a.shape[a.ndim - len(core) :])
-            for a, core in zip(arrays, cores, strict=True)
-        ]
         return _vectorized(name, signature, self, *arrays)
 
     # ---------------------------------------------------------------- public batched API

@@ -8,7 +8,8 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from .._numerics import default_float, safe_norm, vdot
-from ._base import AbstractManifold, check_dim, check_n_points
+from .._validation import check_int
+from ._base import AbstractManifold
 
 
 class EuclideanManifold(AbstractManifold):
@@ -22,7 +23,7 @@ class EuclideanManifold(AbstractManifold):
     dim: int = eqx.field(static=True)
 
     def __check_init__(self):
-        check_dim(self.dim)
+        check_int(self.dim, "dim")
 
     @property
     def ambient_dim(self) -> int:
@@ -70,5 +71,5 @@ class EuclideanManifold(AbstractManifold):
         """`n_points` draws of N(0, scale^2 I) (R^dim has infinite volume, so no uniform law
         exists; this matches `HyperbolicManifold.sample_uniform`'s Gaussian convention).
         Returns shape `(n_points, dim)` in the default float dtype."""
-        n = check_n_points(n_points)
+        n = check_int(n_points, "n_points")
         return scale * jax.random.normal(key, (n, self.dim), default_float())

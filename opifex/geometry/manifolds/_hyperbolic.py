@@ -24,8 +24,8 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray
 
 from .._numerics import as_float_array, eps, safe_norm, vdot
-from .._validation import check_shape, check_value
-from ._base import AbstractManifold, check_dim, check_n_points, taylor_threshold
+from .._validation import check_int, check_shape, check_value
+from ._base import AbstractManifold, taylor_threshold
 
 
 def _negative(x: ArrayLike) -> Array:
@@ -54,7 +54,7 @@ class HyperbolicManifold(AbstractManifold):
     curvature: Float[Array, ""] = eqx.field(converter=_negative, default=-1.0)
 
     def __check_init__(self):
-        check_dim(self.dim)
+        check_int(self.dim, "dim")
         check_shape(self.curvature, (), "HyperbolicManifold curvature")
 
     @property
@@ -182,7 +182,7 @@ class HyperbolicManifold(AbstractManifold):
         the origin is therefore scale * chi(dim) distributed and the law is rotation
         invariant.  Returns shape `(n_points, dim)` in the curvature's dtype.
         """
-        return _wrapped_normal(self, check_n_points(n_points), key, scale)
+        return _wrapped_normal(self, check_int(n_points, "n_points"), key, scale)
 
 
 @functools.partial(jax.jit, static_argnums=1)

@@ -16,8 +16,8 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from .._numerics import eps, safe_norm, safe_normalize, vdot
-from .._validation import check_shape, positive
-from ._base import AbstractManifold, check_dim, check_n_points, taylor_threshold
+from .._validation import check_int, check_shape, positive
+from ._base import AbstractManifold, taylor_threshold
 
 
 def householder_complement(u: Float[Array, " n"]) -> Float[Array, "m n"]:
@@ -58,7 +58,7 @@ class SphericalManifold(AbstractManifold):
     radius: Float[Array, ""] = eqx.field(converter=positive("radius"), default=1.0)
 
     def __check_init__(self):
-        check_dim(self.dim)
+        check_int(self.dim, "dim")
         check_shape(self.radius, (), "SphericalManifold radius")
 
     @property
@@ -163,6 +163,6 @@ class SphericalManifold(AbstractManifold):
         (Muller 1959, Commun. ACM 2(4), 19).  Returns shape `(n_points, dim + 1)` in the
         radius' dtype.
         """
-        n = check_n_points(n_points)
+        n = check_int(n_points, "n_points")
         g = jax.random.normal(key, (n, self.ambient_dim), self.radius.dtype)
         return self.radius * safe_normalize(g)

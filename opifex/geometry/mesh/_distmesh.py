@@ -26,6 +26,7 @@ from scipy.spatial import Delaunay
 
 from .._base import AbstractGeometry
 from .._numerics import safe_div, safe_norm
+from .._validation import check_int
 from ._corners import find_corners, project_to_boundary, sdf_and_gradient
 from ._padding import padded_apply, padded_distance
 from ._triangle_mesh import TriangleMesh, unique_edges
@@ -158,12 +159,7 @@ def triangulate(
         raise ValueError("geometry must be a 2D opifex geometry")
     if isinstance(h, bool) or not np.isscalar(h) or not float(h) > 0:
         raise ValueError(f"h must be a positive float, got {h!r}")
-    if (
-        isinstance(max_iterations, bool)
-        or not isinstance(max_iterations, int)
-        or max_iterations < 1
-    ):
-        raise ValueError(f"max_iterations must be a positive int, got {max_iterations!r}")
+    check_int(max_iterations, "max_iterations")
     h = float(h)
     dtype = np.dtype(geometry.bounds.dtype)
     fixed = np.zeros((0, 2), dtype)

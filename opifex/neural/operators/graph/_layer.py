@@ -37,6 +37,8 @@ import jax.numpy as jnp
 from flax import nnx
 from jaxtyping import Array, Float, Int
 
+from opifex.geometry._validation import check_int
+
 
 @functools.partial(jax.jit, static_argnums=(1, 2))
 def _lecun_normals(key: Array, shapes: tuple[tuple[int, ...], ...], dtype) -> list[Array]:
@@ -66,9 +68,7 @@ def _zeros(shape: tuple[int, ...], dtype) -> nnx.Param:
 
 def check_width(value, name: str) -> int:
     """A positive Python int (a layer width), or ValueError naming the argument."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name} must be a positive int, got {value!r}")
-    return value
+    return check_int(value, name)
 
 
 class KernelIntegralLayer(nnx.Module):
