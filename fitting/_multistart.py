@@ -88,9 +88,10 @@ def fit_multistart(
         key: PRNG key of the perturbations.
         n_starts: number of starts (>= 1, static: changing it recompiles).
         perturbation: float scale or function, see above.
-        solver, params, constraints, loss, loss_scale, normals, inside, outside, max_steps,
-            rtol, atol, throw, identifiability_rtol, chamfer, normal_scale: as in
-            `fit_shape`.
+
+    The other keyword arguments (`solver`, `params`, `constraints`, `loss`, `loss_scale`,
+    `normals`, `inside`, `outside`, `max_steps`, `rtol`, `atol`, `throw`,
+    `identifiability_rtol`, `chamfer`, `normal_scale`) are as in `fit_shape`.
 
     A perturbed start that breaks a constraint (a `Positive` leaf <= 0, a rotation off the
     group, a non-finite value) is not solved from: it is reported in `starts.feasible` and in

@@ -174,7 +174,7 @@ class LBFGS(eqx.Module):
     diverges (measured both in ASE 3.30 and here) while the scaled one converges.
 
     H f is evaluated in the compact form of Byrd, Nocedal & Schnabel, Math. Program. 63, 129
-    (1994), Thm. 2.2: H = gI + [S gY] [[R^-T (D + g Y^T Y) R^-1, -R^-T], [-R^-1, 0]] [S gY]^T
+    (1994), Thm. 2.2: `H = gI + [S gY] [[R^-T (D + g Y^T Y) R^-1, -R^-T], [-R^-1, 0]] [S gY]^T`
     (R the upper triangle of S^T Y, D its diagonal): matrix-vector products instead of the
     two-loop recursion's 2k dependent steps.  The step is written for memory traffic, which
     is what a batch of relaxations pays for (64 LJ38 structures with memory 100 hold 17 MB
