@@ -3,9 +3,10 @@ target, checked against a brute-force scan of the radius with the same operator.
 
 Domain: a square plate [-1, 1]^2 with a round hole of radius r centred at (0.3, 0.2).
 Operator: a `GraphNeuralOperator` trained by `fitting.train_operator` on
-`fitting.mesh_field_dataset` pairs (f, u) with -Laplacian(u) = f on the plate's grid nodes;
-its node features are [f, SDF of the plate], so its prediction depends on the hole through
-the signed distance.
+`fitting.mesh_field_dataset` pairs (f, u) with -Laplacian(u) = f in the plate and u = 0 on
+its boundary (the finite-difference problem on the plate's grid nodes, solved exactly); its
+node features are [f, SDF of the plate], so its prediction depends on the hole through the
+signed distance.
 Quantity: for one held-out forcing f, the mean of the predicted field over the plate,
 
     q(r) = sum_i w_i(r) u_i(r) / sum_i w_i(r),  w_i = sigmoid(-SDF_r(x_i) / h),
@@ -17,11 +18,13 @@ Design: `fitting.design` solves q(r) = q* for r in (0.15, 0.65) (a `Bounded`
 reparameterisation; Levenberg-Marquardt on the one residual) from the training radius 0.4.
 The target q* is what the operator predicts for r = 0.3, so the answer is known in advance;
 a scan of q over the bounds (200 radii, refined twice around each crossing) shows whether it
-is the only radius that hits q* and where the crossing lies.  The exact field's q at the
-same radii is printed beside it: the gap is the operator's error, not the design's.  In
-these budgets the operator is rough (its held-out error is printed next to the pointwise
-baseline u = alpha f, which it does not beat); the check of the design is against the same
-operator's scan, and holds however good the operator is.
+is the only radius that hits q* and where the crossing lies.  Beside it, the exact q(r):
+the Dirichlet problem with the same forcing solved on each plate's own grid (a coarser scan;
+a staircase, since the grid nodes in the plate change by whole nodes).  The gap between the
+two curves is the operator's error (it was trained on the r = 0.4 plate only, so away from
+0.4 it extrapolates), not the design's: the check of the design is against the same
+operator's scan, and holds however good the operator is.  The operator's held-out error is
+printed next to the pointwise baseline u = alpha f.
 
 Writes OUT/results.json and OUT/design.svg (q(r) of the operator and of the exact field, the
 target, the designed radius), atomically.
@@ -55,10 +58,10 @@ from _svg import line_chart
 jax.config.update("jax_enable_x64", True)
 
 SETTINGS = {
-    "fast": {"resolution": 12, "samples": 40, "hidden": 8, "layers": 2, "epochs": 20, "batch": 8,
-             "learning_rate": 1e-2},
+    "fast": {"resolution": 12, "samples": 64, "hidden": 8, "layers": 3, "epochs": 30, "batch": 8,
+             "learning_rate": 1e-2, "exact_radii": 11},
     "full": {"resolution": 16, "samples": 96, "hidden": 16, "layers": 3, "epochs": 60, "batch": 16,
-             "learning_rate": 3e-3},
+             "learning_rate": 3e-3, "exact_radii": 41},
 }  # fmt: skip
 TRAINED_RADIUS, KNOWN_RADIUS, BOUNDS = 0.4, 0.3, (0.15, 0.65)
 
@@ -95,6 +98,11 @@ def train(s: dict, seed: int):
         progress=sys.stderr.isatty(),
     )  # fmt: skip
     return fields, val, result
+
+
+def exact_problem(s: dict, key: int, radius: float):
+    """One Dirichlet pair on plate(radius)'s own grid, forcing drawn from `key`."""
+    return fitting.mesh_field_dataset(1, key, domain=plate(radius), resolution=s["resolution"])
 
 
 def crossings(fn, target: float, lo: float, hi: float, n: int = 200, rounds: int = 3):
@@ -142,11 +150,14 @@ def main(argv=None) -> dict:
         f"train {result.train_time:.1f} s)"
     )
     graphdef, state = nnx.split(result.model)
-    f_star, u_exact = val.inputs[0, :, 0], val.targets[0, :, 0]  # one held-out pair
+    # one forcing the operator never saw (its own key); the same key gives the same forcing
+    # function on every plate, so each plate's exact solution answers the same question
+    star_key = args.seed + 1000
+    f_star = exact_problem(s, star_key, TRAINED_RADIUS).inputs[0, :, 0]
     h = 2.0 / (s["resolution"] - 1)
 
-    def plate_mean(u, g):
-        sdf = g.distance(fields.coords)
+    def plate_mean(u, g, coords=fields.coords):
+        sdf = g.distance(coords)
         w = jax.nn.sigmoid(-sdf / h)
         return jnp.sum(w * u) / jnp.sum(w)
 
@@ -171,30 +182,29 @@ def main(argv=None) -> dict:
         f"compile {res.compile_time:.1f} s, solve {res.solve_time * 1e3:.0f} ms)"
     )
 
-    @jax.jit
-    def scan_both(radii):  # (n,) radii -> (n, 2): the operator's q and the exact field's
-        def one(r):
-            g = plate(r)
-            return jnp.stack([predicted_mean(g), plate_mean(u_exact, g)])
+    scan_model = jax.jit(jax.vmap(lambda r: predicted_mean(plate(r))))
+    grid, q_model, roots = crossings(scan_model, target, *BOUNDS)
 
-        return jax.vmap(one)(radii)
+    def exact_mean(r):  # the exact q(r): the Dirichlet problem solved on plate(r)'s own grid
+        exact = exact_problem(s, star_key, r)
+        return float(plate_mean(exact.targets[0, :, 0], plate(r), exact.coords))
 
-    grid, q_model, roots = crossings(lambda r: scan_both(r)[:, 0], target, *BOUNDS)
-    q_exact = np.asarray(scan_both(jnp.asarray(grid))[:, 1])
+    exact_grid = np.linspace(*BOUNDS, s["exact_radii"])
+    q_exact = np.array([exact_mean(r) for r in exact_grid])
     nearest = min(roots, key=lambda r: abs(r - r_design)) if roots else float("nan")
     print(
         f"scan: q(r) = q* at r = {', '.join(f'{r:.8f}' for r in roots) or 'nowhere'} in "
         f"{BOUNDS}; designed - scanned {r_design - nearest:+.1e}, designed - known "
         f"{r_design - KNOWN_RADIUS:+.1e}"
     )
-    exact_at_known = float(plate_mean(u_exact, plate(KNOWN_RADIUS)))
+    exact_at_known = exact_mean(KNOWN_RADIUS)
     print(
         f"exact field at r = {KNOWN_RADIUS}: q = {exact_at_known:.6f} (operator {target:.6f}, "
         f"the operator's error {target - exact_at_known:+.2e})"
     )
     line_chart(
         args.out / "design.svg",
-        {"operator": (grid, q_model), "exact field": (grid, q_exact)},
+        {"operator": (grid, q_model), "exact field": (exact_grid, q_exact)},
         x_label="hole radius r",
         y_label="mean field over the plate",
         title="Designing the hole radius so the predicted mean hits q*",
@@ -214,7 +224,8 @@ def main(argv=None) -> dict:
         "design_residual": (2 * abs(float(res.value))) ** 0.5,
         "scan_roots": roots,
         "exact_mean_at_known_radius": exact_at_known,
-        "scan": {"radius": grid.tolist(), "operator": q_model.tolist(), "exact": q_exact.tolist()},
+        "scan": {"radius": grid.tolist(), "operator": q_model.tolist()},
+        "exact_scan": {"radius": exact_grid.tolist(), "exact": q_exact.tolist()},
         "compile_s": {"train": result.compile_time, "design": res.compile_time},
         "total_s": time.perf_counter() - t0,
     }

@@ -115,11 +115,15 @@ def field():
     return mesh_field_dataset(6, 0, resolution=16)
 
 
-def test_field_dataset_is_a_poisson_pair(field):
-    fd = field
+def _grid_index(coords, h):
+    return {tuple(np.round((c + 1) / h).astype(int)): k for k, c in enumerate(coords)}
+
+
+def test_field_dataset_is_a_poisson_pair():
+    fd = mesh_field_dataset(6, 0, resolution=16, problem="manufactured")
     coords = np.asarray(fd.coords)
     h = 2 / 15  # 16 nodes over [-1, 1]
-    index = {tuple(np.round((c + 1) / h).astype(int)): k for k, c in enumerate(coords)}
+    index = _grid_index(coords, h)
     u, f = np.asarray(fd.targets[..., 0]), np.asarray(fd.inputs[..., 0])
     rows, lap = [], []
     for (a, b), k in index.items():
@@ -137,6 +141,50 @@ def test_field_dataset_is_a_poisson_pair(field):
     np.testing.assert_allclose(np.asarray(fd.sdf), d, rtol=1e-14)
     assert np.all(d <= 0)  # nodes are inside the plate with a hole
     assert fd.edges.shape[0] == fd.edge_features.shape[0] and fd.edge_features.shape[1] == 3
+
+
+def test_dirichlet_field_solves_the_discrete_problem(field):
+    # every node's 5-point equation, written out by hand with u = 0 at the grid nodes the
+    # domain leaves out: the discrete problem has one solution (its matrix is SPD), so
+    # checking each equation checks the targets
+    coords = np.asarray(field.coords)
+    h = 2 / 15
+    index = _grid_index(coords, h)
+    u, f = np.asarray(field.targets[..., 0]), np.asarray(field.inputs[..., 0])
+    lap = np.zeros_like(u)
+    missing = 0
+    for (a, b), k in index.items():
+        for q in ((a + 1, b), (a - 1, b), (a, b + 1), (a, b - 1)):
+            j = index.get(q)
+            missing += j is None
+            lap[:, k] += (0.0 if j is None else u[:, j]) - u[:, k]
+    lap /= h**2
+    assert missing > 60  # the square's rim and the hole both impose u = 0
+    np.testing.assert_allclose(-lap, f, atol=1e-11 * np.abs(f).max())
+    assert np.abs(f).max() > 1.0 and 0.02 < np.abs(u).max() < 1.0
+    # the manufactured family shares forcings with the Dirichlet one for the same key
+    same = mesh_field_dataset(6, 0, resolution=16, problem="manufactured")
+    np.testing.assert_array_equal(np.asarray(same.inputs), np.asarray(field.inputs))
+    with pytest.raises(ValueError, match="problem must be one of"):
+        mesh_field_dataset(2, 0, resolution=8, problem="neumann")
+
+
+def test_operator_beats_the_pointwise_baseline():
+    # the Dirichlet solution operator is global and depends on the domain: a 3-layer operator
+    # must do better than the best pointwise map u = alpha f (what the manufactured family
+    # without a boundary condition could not show); observed 0.21 against 0.44
+    data = mesh_field_dataset(64, 0, resolution=12)
+    train, val = data.split(0.2, 1)
+    op = GraphNeuralOperator(2, 8, 3, 3, nnx.Rngs(0), out_dim=1, kernel_hidden=(8,),
+                             param_dtype=jnp.float64)  # fmt: skip
+    out = train_operator(op, train, loss="field", validation=val, epochs=30, batch_size=8,
+                         learning_rate=1e-2, key=0, progress=False)  # fmt: skip
+    f_t, u_t = np.asarray(train.inputs[..., 0]), np.asarray(train.targets[..., 0])
+    alpha = np.sum(f_t * u_t) / np.sum(f_t * f_t)  # least squares over the training set
+    f_v, u_v = np.asarray(val.inputs[..., 0]), np.asarray(val.targets[..., 0])
+    baseline = np.mean(np.linalg.norm(u_v - alpha * f_v, axis=1) / np.linalg.norm(u_v, axis=1))
+    best = min(out.history["val_relative_l2"])
+    assert baseline > 0.35 and best < 0.6 * baseline, (best, baseline)
 
 
 def test_dataset_errors(field):
