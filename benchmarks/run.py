@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import re
 import subprocess
 import sys
 import time
@@ -55,6 +56,38 @@ def run_one(script: Path, index: int, total: int) -> bool:
     return proc.returncode == 0
 
 
+_SEPARATOR_ROW = re.compile(r"^\|[\s:|-]+\|$")
+# a `|` that is part of a cell's text ("max |param diff|"): not at the row's ends and not a
+# " | " delimiter; every benchmark writes its delimiters with a space on each side
+_INNER_PIPE = re.compile(r"(?<!^)(?<!\\)(?:(?<=\S)\|(?=\s|$)|(?<=\s)\|(?=\S))")
+
+
+def _cells(row: str) -> int:
+    return len(re.split(r"(?<!\\)\|", row.strip())) - 2
+
+
+def escape_table_pipes(text: str) -> str:
+    """Escape `|` inside table cells (absolute values in headers) as `\\|`.
+
+    Markdown splits cells on every unescaped `|`, so a header such as `max |param diff|`
+    would have more cells than the separator row and the table would not render at all.
+    Only rows with more cells than their table's separator row are touched.
+    """
+    lines = text.split("\n")
+    for i in range(1, len(lines)):
+        if not _SEPARATOR_ROW.match(lines[i].strip()) or not lines[i - 1].startswith("|"):
+            continue
+        width = _cells(lines[i])
+        body = i + 1
+        while body < len(lines) and lines[body].startswith("|"):
+            body += 1
+        for j in [i - 1, *range(i + 1, body)]:  # the header and the body rows
+            row = lines[j].rstrip()
+            if _cells(row) > width:
+                lines[j] = "|" + _INNER_PIPE.sub(r"\\|", row[1:-1]) + "|"
+    return "\n".join(lines)
+
+
 def collect_markdown(stamp: str) -> list[Path]:
     """Concatenate every result page (except the README itself) into the README."""
     pages = sorted(p for p in RESULTS_DIR.glob("*.md") if p.name != README.name)
@@ -67,7 +100,7 @@ def collect_markdown(stamp: str) -> list[Path]:
         "",
     ]
     for page in pages:
-        parts += [page.read_text(encoding="utf-8").rstrip(), ""]
+        parts += [escape_table_pipes(page.read_text(encoding="utf-8").rstrip()), ""]
     parts += [SECTION_END, ""]
     atomic_write_text(README, "\n".join(parts))
     return pages
