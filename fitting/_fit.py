@@ -213,9 +213,9 @@ def fit_shape(
             an `AbstractLoss`) applied to every residual group, and its scale for the
             distance-valued ones (boundary distances and the occupancy hinges): the residual
             size where it starts to down-weight.
-        normal_scale: the loss's scale for the normal residuals 1 - <n(x), n_i> (default
+        normal_scale: the loss's scale for the normal residuals `1 - <n(x), n_i>` (default
             0.1, an angle of about 25 degrees).
-        normals: optional `(n, dim)` unit normals at `points` (adds 1 - <n(x), n_i>).
+        normals: optional `(n, dim)` unit normals at `points` (adds `1 - <n(x), n_i>`).
         inside, outside: optional labelled points (add occupancy hinge residuals; both
             together give the IoU metric).
         max_steps, rtol, atol: solver budget and tolerances.

@@ -45,7 +45,7 @@ def predict_energies(model, geometry, positions: Array) -> Array:
 
 
 class EnergyForceLoss(eqx.Module):
-    """w_E mean_b ((E_b - E*_b) / n)^2 + w_F mean_{b,i,k} (F_bik - F*_bik)^2.
+    """`w_E mean_b ((E_b - E*_b) / n)^2 + w_F mean_{b,i,k} (F_bik - F*_bik)^2`.
 
     Forces are F = -dE/dx of the predicted energy (through the model's graph
     construction).  A weighted sum of squared energy and force errors is the loss of
@@ -102,7 +102,7 @@ class FieldLoss(eqx.Module):
     Node features are the input fields and the domain's signed distance at the nodes,
     [f, sdf] (b, n, c + 1).  With a geometry the SDF is recomputed from it, so the loss is
     differentiable in its shape parameters; without one the dataset's stored SDF is used.
-    Metrics: `mse` and `relative_l2`, the mean over samples of |u - u*| / |u*| (vector
+    Metrics: `mse` and `relative_l2`, the mean over samples of `|u - u*| / |u*|` (vector
     norms over the nodes).
     """
 

@@ -204,7 +204,7 @@ class AbstractManifold(eqx.Module):
         self, x: Float[ArrayLike, "... n"], g: Float[ArrayLike, "... n"]
     ) -> Float[Array, "... n"]:
         """Riemannian gradient at x from the Euclidean gradient g = jax.grad(f)(x): the
-        tangent vector with g_x(rgrad, v) = <g, v> for every tangent v (Absil, Mahony &
+        tangent vector with `g_x(rgrad, v) = <g, v>` for every tangent v (Absil, Mahony &
         Sepulchre 2008, "Optimization Algorithms on Matrix Manifolds", eqs. 3.31, 3.37)."""
         return self._call("_egrad_to_rgrad", "(n),(n)->(n)", x, g)
 

@@ -41,7 +41,7 @@ class HyperbolicManifold(AbstractManifold):
     """Hyperbolic space of constant sectional curvature `curvature` (< 0) as the Poincaré
     ball {x in R^dim : |x| < 1/sqrt(c)}, c = -curvature.
 
-    Tangent vectors are any vectors of R^dim; the metric is lambda_x^2 <u, v> with
+    Tangent vectors are any vectors of R^dim; the metric is `lambda_x^2 <u, v>` with
     lambda_x = 2/(1 - c|x|^2), so Euclidean lengths shrink towards the boundary.  See the
     module docstring for the boundary convention.
 

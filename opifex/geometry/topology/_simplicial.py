@@ -331,7 +331,7 @@ class SimplicialComplex(TopologicalSpace):
                 + W_k^-1/2 d_{k+1} W_{k+1} d_{k+1}^T W_k^-1/2,
 
         the operator d_k^* d_k + d_{k+1} d_{k+1}^* of Lim (2020, Sec. 5) for the inner
-        products <x, y>_j = x^T W_j^-1 y, conjugated by W_k^1/2 to be symmetric.  It has the
+        products `<x, y>_j = x^T W_j^-1 y`, conjugated by W_k^1/2 to be symmetric.  It has the
         same kernel dimension; w_0 = degree, w_1 = 1 gives the normalised graph Laplacian.
 
         Args:
