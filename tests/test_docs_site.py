@@ -29,6 +29,13 @@ DOCS = ROOT / "docs"
 API = DOCS / "api"
 PACKAGES = ("opifex", "fitting")
 DIRECTIVE = re.compile(r"^:::\s*([\w.]+)\s*$", re.M)
+# the tags the mkdocs theme, Markdown and mkdocstrings produce
+HTML_TAGS = set(
+    "a abbr b blockquote body br button code dd details div dl dt em footer form h1 h2 h3 h4 "
+    "h5 h6 head header hr html i img input kbd label li link main meta nav noscript ol p path "
+    "pre script section small span strong style sub summary sup svg table tbody td th thead "
+    "title tr ul".split()
+)
 
 
 def public_modules() -> list[str]:
@@ -241,6 +248,15 @@ def test_site_builds_strict(tmp_path):
     html = "".join(p.read_text(encoding="utf-8") for p in (site / "api").rglob("*.html"))
     absent = [path for path in directives() if f'id="{path}"' not in html]
     assert not absent, absent
+    # text such as an inner product <x, y> outside a code span is read as an HTML tag and
+    # silently dropped from the page: no tag outside what the theme and Markdown emit
+    stray = {
+        (page.relative_to(site).as_posix(), tag)
+        for page in site.rglob("*.html")
+        for tag in re.findall(r"</?([A-Za-z][\w-]*)", page.read_text(encoding="utf-8"))
+        if tag.lower() not in HTML_TAGS
+    }
+    assert not stray, sorted(stray)
     bench = (site / "benchmarks" / "index.html").read_text(encoding="utf-8")
     assert "Circle fit to noisy points" in bench and "benchmark-speedups.svg" in bench
     assert "--8<--" not in bench
