@@ -57,8 +57,9 @@ and fitted value) and fit.png (fit.svg without matplotlib).
 _RELAX_EPILOG = """\
 STRUCTURE: an XYZ or extended XYZ file (a Lattice= header makes the system periodic).
 OUTPUT (in --out): relaxed.xyz (extended XYZ with energy, fmax, steps, converged and a forces
-column), relax_log.json (the energy at every step and the run summary: start and final
-energy, final fmax, constraint violations, timings) and relax_energy.png (.svg).
+column), relax_log.json (the energy at every step, the largest atom force at every step
+unless a wall constrains the atoms, and the run summary: start and final energy, final
+fmax, constraint violations, timings) and relax_energy.png (.svg).
 Units are those of the energy's parameters (Lennard-Jones defaults epsilon = sigma = 1).
 """
 

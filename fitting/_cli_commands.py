@@ -121,11 +121,11 @@ def run_fit_shape(args: argparse.Namespace) -> int:
             )
         )
     print(f"fit-shape: {result.message}; {result.steps} steps")
-    print(f"  {'parameter':<28s} {'initial':>24s} {'fitted':>24s}")
+    print(f"  {'parameter':<28s} {'initial':>34s} {'fitted':>34s}")
     for p in model.parameters:
         tag = " (fixed)" if p.fixed else ""
         print(
-            f"  {p.label + tag:<28s} {_short(initial[p.label]):>24s} {_short(fitted[p.label]):>24s}"
+            f"  {p.label + tag:<28s} {_short(initial[p.label]):>34s} {_short(fitted[p.label]):>34s}"
         )
     print(
         f"  residual RMS {report['residual_rms']:.3e}, max |d| {report['max_abs_distance']:.3e}, "
@@ -158,6 +158,23 @@ def _energy(args: argparse.Namespace):
         return Morse(D_e=args.morse_de, a=args.morse_a, r_e=args.morse_re, cutoff=args.cutoff)
     except ValueError as err:
         raise CliError(f"--energy {args.energy}: {one_line(err)}") from None
+
+
+def _fmax_per_step(energy, positions: np.ndarray, cell, fixed) -> list[float] | None:
+    """The largest per-atom force norm at every iterate (fixed atoms feel none).
+
+    Only for runs whose constraints are at most `FixAtoms`: a wall's projection of the
+    forces is the solver's, not recomputed here.  None if the energy needs a neighbour graph
+    (a periodic cell narrower than the cutoff).
+    """
+    try:
+        grads = jax.jit(jax.vmap(jax.grad(lambda x: energy(x, cell))))(jnp.asarray(positions))
+    except ValueError:
+        return None
+    norms = np.linalg.norm(np.asarray(grads, dtype=np.float64), axis=-1)
+    if fixed:
+        norms[:, fixed] = 0.0
+    return norms.max(axis=1).tolist()
 
 
 def run_relax(args: argparse.Namespace) -> int:
@@ -252,6 +269,8 @@ def run_relax(args: argparse.Namespace) -> int:
     forces = np.asarray(result.forces, dtype=np.float64)
     write_xyz(relaxed, result.molecule, cell=cell, info=xyz_info, arrays={"forces": forces})
     log = {**summary, "energies": energies.tolist()}
+    if sphere is None:
+        log["fmax_per_step"] = _fmax_per_step(energy, result.trajectory.positions, cell, args.fix)
     files = [relaxed, write_json(out / "relax_log.json", log)]
     if not args.no_plot:
         files.append(

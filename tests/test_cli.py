@@ -13,12 +13,14 @@ import os
 import struct
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from fitting import _cli_io, _cli_plot
 from fitting.__main__ import main
@@ -124,6 +126,30 @@ def test_reader_errors_name_file_and_line(tmp_path, name, content, expected):
         read_points(tmp_path / name)
     assert expected in str(err.value) and name in str(err.value)
     assert "\n" not in str(err.value)
+
+
+_PLY_HEAD = b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\n"
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    text=st.text(alphabet="0123456789.,-+eE#xyz \nAr\t", max_size=80),
+    blob=st.binary(max_size=60),
+)
+def test_readers_fuzzed_fail_only_with_one_line_errors(text, blob):
+    """Arbitrary content gives points of a valid shape or a one-line CliError, nothing else."""
+    with tempfile.TemporaryDirectory() as folder:
+        files = {"f.csv": text.encode(), "f.xyz": text.encode(), "g.ply": _PLY_HEAD + blob}
+        files["f.ply"] = b"ply\nformat ascii 1.0\n" + text.encode()
+        for name, content in files.items():
+            path = Path(folder) / name
+            path.write_bytes(content)
+            try:
+                pts = read_points(path)
+            except CliError as err:
+                assert "\n" not in str(err) and name in str(err)
+            else:
+                assert pts.ndim == 2 and pts.shape[1] in (2, 3) and np.isfinite(pts).all()
 
 
 def test_npy_of_wrong_shape_or_pickled(tmp_path):
@@ -355,6 +381,9 @@ def test_relax_lj13_reaches_the_global_minimum(tmp_path, capsys):
     log = json.loads((out / "relax_log.json").read_text())
     assert abs(log["final_energy"] - LJ_GLOBAL_MINIMA[13]) < 1e-5  # -44.326801
     assert len(log["energies"]) == log["steps"] + 1 and log["energies"][0] > log["energies"][-1]
+    # the per-step force log ends at the solver's own final fmax, below the threshold
+    assert len(log["fmax_per_step"]) == log["steps"] + 1
+    assert abs(log["fmax_per_step"][-1] - log["final_fmax"]) < 1e-9 <= log["fmax_per_step"][0]
     molecule, cell, info = read_xyz(out / "relaxed.xyz")
     assert cell is None and molecule.atomic_symbols == ("Ar",) * 13
     assert info["converged"] is True and info["energy"] == log["final_energy"]
