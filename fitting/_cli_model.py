@@ -191,7 +191,10 @@ class ModelFile:
         if bound is not None:
             if not (isinstance(bound, list) and len(bound) == 2):
                 raise CliError(f"{where}: bounds of {key!r} must be [lower, upper]")
-            bound = (_array(bound[0], f"lower bound of {key}", where), _array(bound[1], "", where))
+            bound = (
+                _array(bound[0], f"the lower bound of {key}", where),
+                _array(bound[1], f"the upper bound of {key}", where),
+            )
         self.parameters.append(
             Parameter(
                 label=".".join(str(p) for p in (*path, key)),

@@ -224,6 +224,26 @@ def test_model_errors_name_the_field(spec, expected):
     assert expected in str(err.value) and "m.json" in str(err.value)
 
 
+def test_model_constraints_follow_fixed_and_bounds():
+    from fitting.constraints import Bounded, Positive
+
+    spec = {"shape": "rectangle", "center": [0, 0], "width": 1.0, "height": 2.0,
+            "fixed": ["height"], "bounds": {"width": [0.5, 1.5]}}  # fmt: skip
+    model = ModelFile(spec, "m.json")
+    kinds = [type(c) for c in model.constraints()]
+    assert kinds == [Bounded]  # width bounded; height fixed; the centre free
+    mask = model.fit_mask()
+    assert bool(mask.width) and not bool(mask.height) and bool(mask.center)
+    spec["fixed"] = []
+    assert [type(c) for c in ModelFile(spec, "m.json").constraints()] == [Bounded, Positive]
+    spec["bounds"] = {"width": [1.5, 2.0]}
+    with pytest.raises(CliError, match=r"m\.json: width = 1\.0 must lie strictly inside"):
+        ModelFile(spec, "m.json").constraints()
+    spec["bounds"] = {"width": [0.5, "x"]}
+    with pytest.raises(CliError, match="the upper bound of width must be a number"):
+        ModelFile(spec, "m.json")
+
+
 def test_config_files(tmp_path, monkeypatch):
     pytest.importorskip("yaml")
     (tmp_path / "m.yaml").write_text("shape: circle\ncenter: [0, 0]\nradius: 2\n")
