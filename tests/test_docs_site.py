@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import ast
 import importlib
+import importlib.util
+import json
 import pathlib
 import pkgutil
 import re
@@ -260,3 +262,50 @@ def test_site_builds_strict(tmp_path):
     bench = (site / "benchmarks" / "index.html").read_text(encoding="utf-8")
     assert "Circle fit to noisy points" in bench and "benchmark-speedups.svg" in bench
     assert "--8<--" not in bench
+
+
+@pytest.fixture(scope="module")
+def runner():
+    """benchmarks/run.py as a module (it imports benchmarks/_common.py by plain name)."""
+    bench = str(ROOT / "benchmarks")
+    had_common = "_common" in sys.modules
+    sys.path.insert(0, bench)
+    try:
+        spec = importlib.util.spec_from_file_location(
+            "bench_runner", ROOT / "benchmarks" / "run.py"
+        )
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(bench)
+        if not had_common:  # the runner keeps its own reference; free the plain name
+            sys.modules.pop("_common", None)
+    return module
+
+
+def test_runner_escapes_pipes_inside_cells(runner):
+    table = (
+        "| N | time ms | max |param diff| |\n"
+        "|---|---|---|\n"
+        "| 10 | 1.5 | 4.4e-14 |\n"
+        "\n"
+        "| a | b |\n"
+        "|---|---|\n"
+        "| 1 | 2 |"
+    )
+    out = runner.escape_table_pipes(table).split("\n")
+    assert out[0] == "| N | time ms | max \\|param diff\\| |"
+    assert out[1:] == table.split("\n")[1:]  # rows that already fit are untouched
+    assert runner._cells(out[0]) == runner._cells(out[1]) == 3
+
+
+def test_summary_merges_every_result(runner):
+    summary = json.loads(runner.SUMMARY.read_text(encoding="utf-8"))
+    stems = sorted(p.stem for p in runner.RESULTS_DIR.glob("*.json") if p.name != "summary.json")
+    assert sorted(summary["benchmarks"]) == stems
+    for stem in stems:
+        on_disk = json.loads((runner.RESULTS_DIR / f"{stem}.json").read_text(encoding="utf-8"))
+        # NaN != NaN: compare the serialised forms
+        assert json.dumps(summary["benchmarks"][stem], sort_keys=True) == json.dumps(
+            on_disk, sort_keys=True
+        ), stem
