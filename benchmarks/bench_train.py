@@ -6,16 +6,17 @@ wrapped as a `GNOEnergy` by `fitting.energy_model_for`; loss `EnergyForceLoss()`
 atom and force mean squared errors, forces through the radius graph); float32; optax Adam
 with a cosine decay from 5e-3.
 
-1. Scaling: Lennard-Jones clusters from `lj_cluster_dataset` (noise 0.02 s, which keeps 512
-   random atoms from overlapping) of 8, 32, 128 and 512 atoms, each batch holding 512 atoms
+1. Scaling: Lennard-Jones clusters from `lj_cluster_dataset` (noise 0.02 s) of 8, 32, 128
+   and 512 atoms, each batch holding 512 atoms
    (batch size 512 / n), so a step does about the same number of atom updates in every row
    and steps per second falls only with the edges per atom.  The neighbour spec is the one
-   the dataset allocates (all n (n - 1) ordered pairs up to 256 atoms, cell lists beyond);
+   the dataset allocates (sized from the data: dense up to 256 atoms, cell lists beyond);
    128 atoms is run again with a spec sized by `allocate_radius_graph` (capacity 1.25 times
-   the largest graph of the set).  Steps per second leave out the first epoch (warm-up);
-   4 epochs of 4 steps.  Each size runs in a fresh interpreter so that its memory peak is
-   its own: `jax.local_devices()[0].memory_stats()["peak_bytes_in_use"]` where the backend
-   reports it (GPU), else the growth of the process's maximum resident set
+   the largest graph of the set), which should now match the default.  Steps per second
+   leave out the first epoch (warm-up); 4 epochs of 4 steps.  Each size runs in a fresh
+   interpreter so that its memory peak is its own:
+   `jax.local_devices()[0].memory_stats()["peak_bytes_in_use"]` where the backend reports it
+   (GPU), else the growth of the process's maximum resident set
    (`resource.getrusage`) over the training call, compilation included (the CPU case).
 2. Time to target: LJ8 clusters (320 training, 64 validation configurations, batch 16), run
    until the validation force RMSE is below 0.2 (then 0.1) times the trivial predictor's

@@ -30,7 +30,7 @@ from opifex.geometry import AbstractGeometry, Circle, Rectangle, difference
 from opifex.geometry._numerics import as_float_array, safe_norm
 from opifex.geometry._validation import check_int
 from opifex.geometry.mesh import geometry_grid
-from opifex.geometry.molecular import NeighborSpec, allocate_radius_graph, radius_graph
+from opifex.geometry.molecular import NeighborSpec
 from opifex.geometry.molecular._neighbors import DENSE_MAX_ATOMS
 
 from .energies import AbstractEnergy, LennardJones, Morse
@@ -89,9 +89,9 @@ class EnergyDataset(eqx.Module):
         forces: (b, n, d) forces (minus the energy gradient).
         cutoff: graph radius a model of this data uses (static, > 0).
         spec: `NeighborSpec` for radius `cutoff` covering every configuration, or None to
-            allocate one here (host side): a dense all-pairs spec (capacity n(n-1), which
-            cannot overflow) up to 256 atoms, else cell lists sized from the largest
-            configuration with 25% spare capacity.
+            allocate one here on the host, sized from the data with 25% spare capacity: a
+            dense search up to 256 atoms, else cell lists (bins of the most compact
+            configuration, bin capacity from the fullest bin of any).
     """
 
     positions: Float[Array, "b n d"]
@@ -153,15 +153,68 @@ class EnergyDataset(eqx.Module):
         return self.take(jnp.asarray(train)), self.take(jnp.asarray(val))
 
 
+def _pair_counts(x: np.ndarray, cutoff: float) -> np.ndarray:
+    """Ordered pairs closer than `cutoff` in each configuration of (b, n, d), on the host."""
+    return np.array([2 * len(scipy.spatial.cKDTree(xb).query_pairs(cutoff)) for xb in x])
+
+
 def _allocate_spec(positions: Array, cutoff: float) -> NeighborSpec:
-    x = np.asarray(positions)
+    # sized from the data, which is fixed: 25% above the largest configuration's pair count
+    # (an all-pairs capacity n (n - 1) made training at 128 atoms 6 times slower than this
+    # in benchmarks/bench_train.py); the counts come from a k-d tree, so no compilation
+    x = np.asarray(positions, np.float64)
     n = x.shape[1]
+    counts = _pair_counts(x, cutoff)
     if n <= DENSE_MAX_ATOMS:
-        # every ordered pair: the dense search can never overflow it (and sizing it needs no
-        # neighbour search, so no compilation)
-        return NeighborSpec("dense", max(1, n * (n - 1)), False)
-    counts = [int(radius_graph(xb, cutoff).n_edges) for xb in x]  # host-side sizing
-    return allocate_radius_graph(x[int(np.argmax(counts))], cutoff, capacity_factor=1.25)
+        capacity = min(max(1, math.ceil(1.25 * int(counts.max()))), max(1, n * (n - 1)))
+        return NeighborSpec("dense", capacity, False)
+    # cell lists over each configuration's bounding box (as the search frames an open
+    # system): the bins per axis of the most compact configuration keep every bin at least
+    # `cutoff` wide in all of them, and the bin capacity covers the fullest bin of any
+    lo = x.min(axis=1, keepdims=True)
+    extent = np.maximum((x.max(axis=1, keepdims=True) - lo) * (1 + 1e-9) + 1e-12, cutoff)
+    grid = np.maximum(np.floor(extent.min(axis=(0, 1)) / cutoff), 1).astype(int)
+    bins = np.clip(np.floor((x - lo) / extent * grid).astype(int), 0, grid - 1)
+    flat = np.ravel_multi_index(tuple(np.moveaxis(bins, -1, 0)), tuple(grid))  # (b, n)
+    fullest = max(int(np.bincount(row, minlength=int(grid.prod())).max()) for row in flat)
+    capacity = math.ceil(1.25 * int(counts.max()))
+    return NeighborSpec(
+        "cells", capacity, False, (), tuple(int(g) for g in grid), math.ceil(1.25 * fullest)
+    )
+
+
+def _hard_core_ball(
+    rng: np.random.Generator, b: int, n: int, radius: float, min_dist: float
+) -> np.ndarray:
+    """b sets of n points uniform in a ball of `radius`, no two closer than `min_dist`.
+
+    Random sequential addition (Widom, J. Chem. Phys. 44, 3888 (1966)): each point is drawn
+    uniformly in the ball until it keeps `min_dist` from the points already placed.  A host
+    loop over the n insertions, each vectorised over the b sets.
+    """
+    x = np.zeros((b, n, 3))
+    for i in range(n):
+        pending = np.arange(b)
+        for _ in range(10_000):
+            u = rng.normal(size=(pending.size, 3))
+            u /= np.linalg.norm(u, axis=-1, keepdims=True)
+            p = u * radius * rng.uniform(size=(pending.size, 1)) ** (1 / 3)
+            gap = np.linalg.norm(x[pending, :i] - p[:, None], axis=-1).min(axis=1, initial=np.inf)
+            ok = gap >= min_dist
+            x[pending[ok], i] = p[ok]
+            pending = pending[~ok]
+            if pending.size == 0:
+                break
+        else:
+            raise ValueError(
+                f"could not place {n} atoms {min_dist} apart in a ball of radius {radius}"
+            )
+    return x
+
+
+def _nearest(x: np.ndarray) -> np.ndarray:
+    """(b, n) distance of every atom to its nearest neighbour (k-d tree per configuration)."""
+    return np.stack([scipy.spatial.cKDTree(xb).query(xb, k=2)[0][:, 1] for xb in x])
 
 
 def _spacing(energy: AbstractEnergy, spacing) -> float:
@@ -194,13 +247,18 @@ def lj_cluster_dataset(
     """Perturbed compact clusters with energies and forces from an energy term.
 
     Each configuration: n atoms drawn uniformly in a ball of radius 0.7 s n^(1/3) (s the
-    pair equilibrium distance; close packing fills a ball of 0.55 s n^(1/3)), relaxed by a
-    random number t in [max_steps / 4, max_steps] of normalised steepest-descent steps
-    (the largest atom step 0.1 s, shrinking geometrically to 0.002 s), then jittered by
-    Gaussian noise of standard deviation `noise * s` and centred.  Small t leaves rough
-    clusters, large t clusters near a local minimum, so the set spans the path a relaxation
-    takes.  Configurations with a pair closer than `min_distance * s` are drawn again
-    (host-side rejection, a bounded number of rounds).
+    pair equilibrium distance; close packing fills a ball of 0.55 s n^(1/3)) with no two
+    closer than `min_distance * s` (random sequential addition), relaxed by a random number
+    t in [max_steps / 4, max_steps] of normalised steepest-descent steps (the largest atom
+    step 0.1 s, shrinking geometrically to 0.002 s), then jittered and centred.  Small t
+    leaves rough clusters, large t clusters near a local minimum, so the set spans the path
+    a relaxation takes.  The jitter of an atom is Gaussian, standard deviation `noise * s`
+    per coordinate, shortened where needed to half the atom's nearest-neighbour distance
+    minus `min_distance * s`: no jitter can then bring a pair closer than
+    `min_distance * s` (each of the two atoms moves less than half the pair's slack), so
+    clusters of any size keep the noise (plain Gaussian jitter of 0.05 s put a pair below
+    0.8 s in nearly every 512-atom cluster).  A relaxed configuration with a pair closer
+    than that (rare) is drawn again (host-side rejection, a bounded number of rounds).
 
     Args:
         n_configs: number of configurations b.
@@ -234,19 +292,23 @@ def lj_cluster_dataset(
     out = np.zeros((n_configs, n_atoms, 3))
     todo = np.arange(n_configs)
     radius = 0.7 * s * n_atoms ** (1 / 3)
+    floor = min_distance * s
     for attempt in range(20):  # host-side rejection of overlapping configurations
         rng = host_rng(key, attempt)
-        u = rng.normal(size=(n_configs, n_atoms, 3))
-        u /= np.linalg.norm(u, axis=-1, keepdims=True)
-        x0 = u * radius * rng.uniform(size=(n_configs, n_atoms, 1)) ** (1 / 3)  # in a ball
+        x0 = _hard_core_ball(rng, n_configs, n_atoms, radius, floor)
         t_stop = rng.integers(max_steps // 4, max_steps + 1, size=n_configs)
         jitter = noise * s * rng.normal(size=(n_configs, n_atoms, 3))
         # a full batch every round: one compiled shape
-        x = np.asarray(relax(jnp.asarray(x0, dtype), jnp.asarray(t_stop))) + jitter
-        x = (x - x.mean(axis=1, keepdims=True))[: todo.size]
-        d = np.linalg.norm(x[:, :, None] - x[:, None, :], axis=-1)
-        d[:, np.arange(n_atoms), np.arange(n_atoms)] = np.inf
-        ok = d.min(axis=(1, 2)) >= min_distance * s
+        x = np.asarray(relax(jnp.asarray(x0, dtype), jnp.asarray(t_stop)), np.float64)
+        x = x[: todo.size]
+        nearest = _nearest(x)
+        ok = nearest.min(axis=1) >= floor
+        # each atom moves less than half its slack to the nearest neighbour: a pair (i, j)
+        # then stays at least d_ij - (d_i - floor) / 2 - (d_j - floor) / 2 >= floor apart
+        slack = np.maximum(nearest - floor, 0.0)[..., None] / 2
+        length = np.linalg.norm(jitter[: todo.size], axis=-1, keepdims=True)
+        x = x + jitter[: todo.size] * np.minimum(1.0, slack / np.maximum(length, 1e-300))
+        x = x - x.mean(axis=1, keepdims=True)
         out[todo[ok]] = x[ok]
         todo = todo[~ok]
         if todo.size == 0:
@@ -254,7 +316,7 @@ def lj_cluster_dataset(
     else:
         raise ValueError(
             f"could not draw {todo.size} of the clusters without a pair closer than "
-            f"min_distance * spacing = {min_distance * s}; lower noise or min_distance"
+            f"min_distance * spacing = {floor}; lower min_distance"
         )
     positions = jnp.asarray(out, dtype)
     energies, forces = _label(energy, positions)

@@ -41,7 +41,7 @@ from fitting._train import TRACES, energy_model_for, load_trained, train_operato
 from fitting._train_losses import EnergyForceLoss, FieldLoss
 from fitting.energies import AbstractEnergy, GNOEnergy, LennardJones, forces
 from opifex.geometry import MolecularGeometry, PeriodicCell
-from opifex.geometry.molecular import RadiusGraph
+from opifex.geometry.molecular import RadiusGraph, radius_graph
 from opifex.neural.operators.graph import GraphNeuralOperator
 
 F64 = jnp.float64
@@ -185,6 +185,32 @@ def test_operator_beats_the_pointwise_baseline():
     baseline = np.mean(np.linalg.norm(u_v - alpha * f_v, axis=1) / np.linalg.norm(u_v, axis=1))
     best = min(out.history["val_relative_l2"])
     assert baseline > 0.35 and best < 0.6 * baseline, (best, baseline)
+
+
+def _brute_pairs(x, cutoff):
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    return int(np.sum((d < cutoff) & ~np.eye(len(x), dtype=bool)))
+
+
+def test_cluster_jitter_never_overlaps_and_the_spec_fits_the_data():
+    # noise 0.3 s: plain Gaussian jitter would put some pair below 0.8 s in every cluster
+    ds = lj_cluster_dataset(4, 64, 0, noise=0.3)
+    s = 2 ** (1 / 6)
+    x = np.asarray(ds.positions)
+    d = np.linalg.norm(x[:, :, None] - x[:, None], axis=-1) + 9 * np.eye(64)[None]
+    assert d.min() >= 0.8 * s
+    moved = np.linalg.norm(x - x.mean(axis=1, keepdims=True), axis=-1)
+    assert moved.max() > 1.0  # the clusters are real clusters, not collapsed
+    counts = [_brute_pairs(xb, ds.cutoff) for xb in x]
+    assert ds.spec.method == "dense" and ds.spec.capacity == int(np.ceil(1.25 * max(counts)))
+    # beyond 256 atoms: cell lists whose bins and capacities hold every configuration
+    rng = np.random.default_rng(3)
+    pts = np.stack([rng.uniform(-4.0, 4.0, (300, 3)) * (1.0 + 0.3 * k) for k in range(3)])
+    big = EnergyDataset(pts, np.zeros(3), np.zeros_like(pts), 1.5)
+    assert big.spec.method == "cells"
+    for xb in pts:
+        g = radius_graph(jnp.asarray(xb), 1.5, spec=big.spec)
+        assert not bool(g.overflow) and int(g.n_edges) == _brute_pairs(xb, 1.5)
 
 
 def test_dataset_errors(field):
