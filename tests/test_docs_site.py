@@ -299,12 +299,23 @@ def test_runner_escapes_pipes_inside_cells(runner):
     assert runner._cells(out[0]) == runner._cells(out[1]) == 3
 
 
-def test_summary_merges_every_result(runner):
-    summary = json.loads(runner.SUMMARY.read_text(encoding="utf-8"))
-    stems = sorted(p.stem for p in runner.RESULTS_DIR.glob("*.json") if p.name != "summary.json")
-    assert sorted(summary["benchmarks"]) == stems
+def test_summary_merges_every_result(runner, tmp_path, monkeypatch):
+    # the merge itself, on a copy of the results (the committed summary.json is refreshed by
+    # `python benchmarks/run.py --collect-only`, and may lag a benchmark run on its own)
+    for p in runner.RESULTS_DIR.glob("*.json"):
+        if p.name != "summary.json":
+            (tmp_path / p.name).write_text(p.read_text(encoding="utf-8"), encoding="utf-8")
+    (tmp_path / "summary.json").write_text('{"stale": true}', encoding="utf-8")
+    monkeypatch.setattr(runner, "RESULTS_DIR", tmp_path)
+    monkeypatch.setattr(runner, "SUMMARY", tmp_path / "summary.json")
+    files = runner.collect_json("2026-01-01 00:00 UTC")
+    stems = sorted(p.stem for p in tmp_path.glob("*.json") if p.name != "summary.json")
+    assert [p.stem for p in files] == stems and len(stems) >= 10
+    summary = json.loads((tmp_path / "summary.json").read_text(encoding="utf-8"))
+    assert summary["generated"] == "2026-01-01 00:00 UTC"
+    assert sorted(summary["benchmarks"]) == stems  # the old summary is not merged into itself
     for stem in stems:
-        on_disk = json.loads((runner.RESULTS_DIR / f"{stem}.json").read_text(encoding="utf-8"))
+        on_disk = json.loads((tmp_path / f"{stem}.json").read_text(encoding="utf-8"))
         # NaN != NaN: compare the serialised forms
         assert json.dumps(summary["benchmarks"][stem], sort_keys=True) == json.dumps(
             on_disk, sort_keys=True
