@@ -42,6 +42,8 @@ from opifex.geometry import AbstractGeometry
 from opifex.geometry._numerics import as_float_array, eps, safe_norm, safe_normalize, vdot
 from opifex.geometry.molecular import PeriodicCell
 
+from .energies._base import check_indices
+
 # iteration budgets of the nonlinear projections (each stops early once converged)
 _BOND_NEWTON_STEPS = 20
 _WALL_STEPS = 8
@@ -94,14 +96,8 @@ def _optional_indices(name: str):
 
 
 def _check_range(idx: Array | None, n_atoms: int, name: str) -> None:
-    if idx is None or idx.size == 0:
-        return
-    arr = np.asarray(idx)
-    if arr.min() < 0 or arr.max() >= n_atoms:
-        raise ValueError(
-            f"{name} must index atoms 0..{n_atoms - 1}, got indices in "
-            f"[{int(arr.min())}, {int(arr.max())}]"
-        )
+    if idx is not None:
+        check_indices(idx, n_atoms, name)
 
 
 def _mask(idx: Array | None, n: int) -> Array:
