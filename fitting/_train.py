@@ -154,10 +154,18 @@ def _check_number(x, name: str, minimum: float = 0.0) -> float:
 
 
 class _Progress:
-    """One status line on stderr, rewritten per epoch (one write per update)."""
+    """One status line on stderr, rewritten per epoch (one write per update).
+
+    On a terminal the line is redrawn in place; into a file or pipe (no carriage returns in
+    logs) a full line is written at most every `LOG_EVERY` seconds, and for the last epoch.
+    """
+
+    LOG_EVERY = 5.0
 
     def __init__(self, enabled: bool, epochs: int):
         self.enabled, self.epochs, self.t0 = enabled, epochs, time.perf_counter()
+        self.tty = enabled and sys.stderr.isatty()
+        self.last_log = -math.inf
 
     def update(self, epoch: int, record: dict[str, float], start: int) -> None:
         if not self.enabled:
@@ -168,11 +176,16 @@ class _Progress:
         text = f"epoch {epoch + 1}/{self.epochs} loss {record['train_loss']:.4e}"
         if "val_loss" in record:
             text += f" val {record['val_loss']:.4e}"
-        sys.stderr.write(f"\r{text} | {elapsed:.1f}s elapsed, eta {eta:.1f}s ")
+        line = f"{text} | {elapsed:.1f}s elapsed, eta {eta:.1f}s"
+        if self.tty:
+            sys.stderr.write(f"\r{line} ")
+        elif elapsed - self.last_log >= self.LOG_EVERY or epoch + 1 == self.epochs:
+            self.last_log = elapsed
+            sys.stderr.write(f"{line}\n")
         sys.stderr.flush()
 
     def close(self) -> None:
-        if self.enabled:
+        if self.tty:
             sys.stderr.write("\n")
             sys.stderr.flush()
 
