@@ -109,3 +109,25 @@ def test_relax_example_ends_on_the_exclusion_sphere(tmp_path, capsys):
     assert svg.count("<polyline") == 1 and "k R^2 / 2" in svg
     printed = capsys.readouterr().out
     assert "atoms on the wall: [0]" in printed and f"{energies[0]:.10f}" in printed
+
+
+def test_periodic_crystal_example_matches_shells_and_brute_force(tmp_path):
+    out = _load("periodic_crystal").main(["--fast", "--out", str(tmp_path)])
+    # fcc coordination shells inside 1.9 r_nn, in a 60-degree cell of 2 x 2 x 2 primitive cells
+    assert out["neighbours_per_atom"] == {"1": 12.0, "sqrt2": 6.0, "sqrt3": 24.0}
+    assert out["edges_in_shells"]
+    # the rattled crystal: every image pair found, none extra (brute force over the images)
+    assert out["same_distances"] and out["rattled_edges"] == out["brute_force_edges"] > 300
+    if out["ase"] is not None:
+        assert out["ase"]["same_as_brute_force"]
+    # energy per atom equals the shell sum to rounding; forces vanish by symmetry and equal
+    # minus central differences (step 1e-6: truncation ~1e-12, rounding ~1e-9)
+    assert abs(out["energy_per_atom"] - out["shell_sum_energy_per_atom"]) < 1e-12
+    u = lambda r: 4 * (r**-12 - r**-6) - 4 * (2.5**-12 - 2.5**-6)  # noqa: E731
+    r_nn = 2 ** (1 / 6)  # shells 12, 6, 24, 12 at r_nn sqrt(1, 2, 3, 4), inside 2.5 sigma
+    shells = 0.5 * sum(z * u(r_nn * m**0.5) for z, m in ((12, 1), (6, 2), (24, 3), (12, 4)))
+    assert abs(out["shell_sum_energy_per_atom"] - shells) < 1e-12
+    assert out["max_force_perfect"] < 1e-10
+    assert abs(out["force_component"] - out["force_central_difference"]) < 1e-7
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["energy_per_atom"] == out["energy_per_atom"]
