@@ -131,3 +131,18 @@ def test_periodic_crystal_example_matches_shells_and_brute_force(tmp_path):
     assert abs(out["force_component"] - out["force_central_difference"]) < 1e-7
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved["energy_per_atom"] == out["energy_per_atom"]
+
+
+def test_spherical_coordinates_example_matches_closed_forms(tmp_path):
+    out = _load("spherical_coordinates").main(["--fast", "--out", str(tmp_path)])
+    # det J = r^2 sin(theta) and rho, to rounding (a 3 x 3 determinant of O(r) entries)
+    assert out["jacobian_spherical_error"] < 1e-13 and out["jacobian_cylindrical_error"] < 1e-13
+    # 24-point Gauss-Legendre integrates r^2 exactly and sin(theta) on [0, 1] to ~1e-40
+    assert abs(out["cap_volume"] - out["cap_volume_exact"]) < 1e-13 * out["cap_volume_exact"]
+    # the atan2 polar angle keeps every digit down to 1e-12; the arccos form loses them all
+    assert out["polar_worst_relative_error"] < 1e-12
+    assert [row["arccos"] for row in out["polar_angles"][1:]] == [0.0, 0.0, 0.0]
+    # composed transforms equal step-by-step Rodrigues rotations and translations
+    assert out["chain_error"] < 1e-12 and out["se3_error"] < 1e-14
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["cap_volume"] == out["cap_volume"]
