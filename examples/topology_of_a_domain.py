@@ -4,9 +4,8 @@ Domains (truth by construction): a 4 x 2 plate with two round holes (b = 1, 2: o
 two independent loops), two disjoint discs (b = 2, 0) and the guide's slotted annulus (the
 slot notches the ring without cutting it, so b = 1, 1: the hole and notches are one hole).
 Method: the nodes of a square grid of spacing h inside each domain (`structured_grid`, then
-`contains`) span
-the Vietoris-Rips complex at scale 1.01 sqrt(2) h with simplices up to dimension 3
-(`vietoris_rips`): every grid square with all four corners inside is a solid tetrahedron and
+`contains`) span the Vietoris-Rips complex at scale 1.01 sqrt(2) h with simplices up to
+dimension 3 (`vietoris_rips`): every grid square with all four corners inside is a solid tetrahedron and
 one with three is a triangle, so the complex is homotopy equivalent to the union of those
 cells, which deforms onto the domain once h resolves its narrowest feature (Edelsbrunner &
 Harer, Computational Topology, 2010, Sec. III.2).  Its exact Betti numbers
