@@ -5,10 +5,10 @@ two independent loops), two disjoint discs (b = 2, 0) and the guide's slotted an
 slot notches the ring without cutting it, so b = 1, 1: the hole and notches are one hole).
 Method: the nodes of a square grid of spacing h inside each domain (`structured_grid`, then
 `contains`) span the Vietoris-Rips complex at scale 1.01 sqrt(2) h with simplices up to
-dimension 3 (`vietoris_rips`): every grid square with all four corners inside is a solid tetrahedron and
-one with three is a triangle, so the complex is homotopy equivalent to the union of those
-cells, which deforms onto the domain once h resolves its narrowest feature (Edelsbrunner &
-Harer, Computational Topology, 2010, Sec. III.2).  Its exact Betti numbers
+dimension 3 (`vietoris_rips`): every grid square with all four corners inside is a solid
+tetrahedron and one with three a triangle, so the complex is homotopy equivalent to the
+union of those cells, which deforms onto the domain once h resolves its narrowest feature
+(Edelsbrunner & Harer, Computational Topology, 2010, Sec. III.2).  Its exact Betti numbers
 (`compute_betti_numbers`) are compared with the truth, and its Euler characteristic
 V - E + F - T (`euler_characteristic`, from the f-vector) with sum_k (-1)^k b_k = b_0 - b_1
 (Euler-Poincare).  A floating-point cross-check on a coarser grid: the kernel of the Hodge
