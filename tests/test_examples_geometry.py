@@ -9,6 +9,7 @@ import math
 import pathlib
 
 import numpy as np
+import pytest
 
 EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
 
@@ -110,6 +111,7 @@ def test_topology_of_csg_domains_matches_the_truth(tmp_path, capsys):
 
 
 def test_mesh_of_a_plate_with_holes_has_the_exact_area(tmp_path, capsys):
+    pytest.importorskip("meshio")  # the example writes and reads its mesh file with it
     out = _load("mesh_a_domain").main(["--fast", "--out", str(tmp_path)])
     assert out["exact_area"] == 8 - math.pi / 2 and out["exact_perimeter"] == 12 + 2 * math.pi
     assert out["converged"] and out["n_triangles"] > 200 and out["n_nodes"] > 150
