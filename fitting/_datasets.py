@@ -508,15 +508,21 @@ def mesh_field_dataset(
     coords = grid.points
     h = float(jnp.max(grid.spacing)) * 1.5 if radius is None else float(radius)
     # host-side setup: a k-d tree finds the pairs in O(n log n), and one mesh's graph never
-    # changes, so no jitted radius graph (and its compilations) is needed
+    # changes, so no jitted radius graph is needed; arrays whose length depends on the
+    # domain are built in numpy (eager jnp ops would compile once per node count)
     pts = np.asarray(coords, np.float64)
     pairs = scipy.spatial.cKDTree(pts).query_pairs(h, output_type="ndarray")
     senders = np.concatenate([pairs[:, 0], pairs[:, 1]])
     receivers = np.concatenate([pairs[:, 1], pairs[:, 0]])
     order = np.lexsort((senders, receivers))  # grouped by receiver, as a reader expects
-    edges = jnp.asarray(np.stack([senders[order], receivers[order]], axis=1), jnp.int32)
-    disp = coords[edges[:, 1]] - coords[edges[:, 0]]
-    feats = jnp.concatenate([disp / h, safe_norm(disp)[:, None] / h], axis=1)
+    edges_np = np.stack([senders[order], receivers[order]], axis=1)
+    disp = pts[edges_np[:, 1]] - pts[edges_np[:, 0]]
+    feats = np.concatenate([disp / h, np.linalg.norm(disp, axis=1, keepdims=True) / h], axis=1)
+    # the SDF on the nodes padded to the full grid: the same shapes as geometry_grid's own
+    # evaluation, whatever the domain's node count
+    padded = np.zeros((math.prod(grid.shape), pts.shape[1]), pts.dtype)
+    padded[: pts.shape[0]] = pts
+    sdf = np.asarray(domain.distance(jnp.asarray(padded, coords.dtype)))[: pts.shape[0]]
     d = coords.shape[1]
     rng = host_rng(key)
     waves = rng.integers(1, max_wavenumber + 1, size=(n_samples, n_modes, d))
@@ -534,9 +540,9 @@ def mesh_field_dataset(
         u = np.einsum("bm,bnm->bn", coef / k2, modes)
     return FieldDataset(
         coords=coords,
-        edges=edges,
-        edge_features=feats,
-        sdf=domain.distance(coords),
+        edges=jnp.asarray(edges_np, jnp.int32),
+        edge_features=jnp.asarray(feats, coords.dtype),
+        sdf=jnp.asarray(sdf, coords.dtype),
         inputs=jnp.asarray(f[..., None], coords.dtype),
         targets=jnp.asarray(u[..., None], coords.dtype),
     )

@@ -122,11 +122,14 @@ def geometry_grid(
     any_in = jnp.any(dc <= 0, axis=-1) | (d <= 0)
     inside = np.asarray(d <= 0)
     idx = np.flatnonzero(inside)
+    # the selection runs in numpy: a gather of a data-dependent length would compile anew
+    # for every node count (for every domain, in a loop over shapes)
+    near = np.asarray(jnp.abs(d) <= half_diag)
     return GeometryGrid(
-        points=points[idx],
+        points=jnp.asarray(np.asarray(points)[idx]),
         index=jnp.asarray(idx, jnp.int32),
-        near_boundary=(jnp.abs(d) <= half_diag)[idx],
-        cut=(any_out & any_in)[idx],
+        near_boundary=jnp.asarray(near[idx]),
+        cut=jnp.asarray(np.asarray(any_out & any_in)[idx]),
         spacing=spacing,
         shape=res,
     )
