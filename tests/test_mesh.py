@@ -403,5 +403,6 @@ def test_meshio_export(tmp_path, square_mesh):
     mesh.write(out)
     back = meshio.read(out)
     np.testing.assert_allclose(back.points[:, :2], mesh.points)
+    assert np.all(back.points[:, 2] == 0)  # written as 3D points with z = 0
     np.testing.assert_array_equal(back.cells_dict["triangle"], mesh.triangles)
     assert list(tmp_path.iterdir()) == [out]  # no temporary left behind

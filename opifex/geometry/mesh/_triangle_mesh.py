@@ -116,6 +116,10 @@ class TriangleMesh(eqx.Module):
         mesh = self.to_meshio()
         import meshio
 
+        # most mesh formats (VTU, VTK, Gmsh) store 3D points: pad z = 0 here rather than let
+        # the writer warn and pad on its own (`to_meshio` keeps the 2D points)
+        mesh.points = np.concatenate([mesh.points, np.zeros((mesh.points.shape[0], 1))], axis=1)
+
         path = Path(path)
         # keep the extension on the temporary name so meshio infers the same format
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
