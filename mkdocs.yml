@@ -40,6 +40,7 @@ nav:
           - Relaxing molecules: fitting/relax.md
           - Training operators: fitting/train.md
           - Inverse design: fitting/design.md
+  - Examples: examples.md
   - Choosing a solver: solvers.md
   - Conventions: conventions.md
   - Benchmarks: benchmarks.md

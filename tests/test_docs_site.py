@@ -216,6 +216,7 @@ def test_nav_matches_docs():
         "Home",
         "Getting started",
         "User guide",
+        "Examples",
         "Choosing a solver",
         "Conventions",
         "Benchmarks",
@@ -320,3 +321,16 @@ def test_summary_merges_every_result(runner, tmp_path, monkeypatch):
         assert json.dumps(summary["benchmarks"][stem], sort_keys=True) == json.dumps(
             on_disk, sort_keys=True
         ), stem
+
+
+def test_every_example_is_listed_and_tested():
+    # each script in examples/ (not the _helpers) has a row on the examples page and is run
+    # by a test (its `_load("name")` call in tests/test_examples*.py)
+    scripts = sorted(p.stem for p in (ROOT / "examples").glob("*.py") if not p.stem.startswith("_"))
+    page = (DOCS / "examples.md").read_text(encoding="utf-8")
+    tests = "".join(
+        p.read_text(encoding="utf-8") for p in (ROOT / "tests").glob("test_examples*.py")
+    )
+    assert scripts, "no examples found"
+    assert [s for s in scripts if f"`{s}.py`" not in page] == []
+    assert [s for s in scripts if f'_load("{s}")' not in tests] == []
