@@ -143,6 +143,21 @@ class AbstractAtomConstraint(eqx.Module):
     def violation(self, x: Float[Array, "n d"], ctx: AtomContext) -> Float[Array, ""]:
         """How far `x` is from satisfying the constraint (>= 0, length units)."""
 
+    def project_direction(
+        self,
+        x: Float[Array, "n d"],
+        v: Float[Array, "n d"],
+        f: Float[Array, "n d"],
+        ctx: AtomContext,
+    ) -> Float[Array, "n d"]:
+        """A step direction v made admissible at `x`, knowing the unprojected forces f there.
+
+        By default the force projection applied to v (exact for equalities, whose tangent
+        space does not depend on a sign).  Inequalities override it: see `AbstractWall`.
+        """
+        del f
+        return self.project_forces(x, v, ctx)
+
 
 class FixAtoms(AbstractAtomConstraint):
     """Atoms `indices` keep their starting positions bit for bit (zero force, restored)."""
@@ -379,6 +394,20 @@ class AbstractWall(AbstractAtomConstraint):
         blocked = _mask(self.atoms, x.shape[0]) & (g >= -ctx.active) & (outward > 0)
         return f - jnp.where(blocked, outward, 0.0)[:, None] * n
 
+    def project_direction(self, x, v, f, ctx):
+        # an atom the forces press onto the bound (a positive multiplier) keeps no normal
+        # component at all, inward or outward: the face of the active set, as in projected
+        # quasi-Newton methods (Bertsekas, SIAM J. Control Optim. 20, 221 (1982)).  The cone
+        # projection of `project_forces` would let a quasi-Newton direction, which is not the
+        # force, step such an atom inward by a little every step while the force still
+        # presses it outward: it would leave the active band, its unblocked force would set
+        # fmax, and the next step would press it back (seen: LJ13 in a sphere of radius 1).
+        g, n = self._level(x)
+        on = _mask(self.atoms, x.shape[0]) & (g >= -ctx.active)
+        along = vdot(v, n)
+        drop = on & ((vdot(f, n) > 0) | (along > 0))
+        return v - jnp.where(drop, along, 0.0)[:, None] * n
+
     def violation(self, x, ctx):
         g, _ = self._level(x)
         return jnp.max(jnp.where(_mask(self.atoms, x.shape[0]), jnp.maximum(g, 0.0), 0.0))
@@ -599,6 +628,27 @@ def project_forces(constraints, x, f, ctx, sweeps: int):
     for c in fixed:
         f = c.project_forces(x, f, ctx)
     return f
+
+
+def project_directions(constraints, x, v, f, ctx, sweeps: int):
+    """`project_forces` for a step direction v, each constraint's `project_direction` with
+    the unprojected forces f (the same order and rounds)."""
+    others = [c for c in constraints if not isinstance(c, FixAtoms)]
+    fixed = [c for c in constraints if isinstance(c, FixAtoms)]
+    rounds = sweeps if len(others) > 1 else 1
+    for c in fixed:
+        v = c.project_forces(x, v, ctx)
+
+    def one_round(_, v):
+        for c in others:
+            v = c.project_direction(x, v, f, ctx)
+        return v
+
+    if others:
+        v = jax.lax.fori_loop(0, rounds, one_round, v) if rounds > 1 else one_round(0, v)
+    for c in fixed:
+        v = c.project_forces(x, v, ctx)
+    return v
 
 
 def violations(constraints, x, ctx) -> Float[Array, " k"]:

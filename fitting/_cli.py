@@ -208,7 +208,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--solver",
         choices=["fire", "lbfgs"],
         default="fire",
-        help="FIRE (robust, default; best with walls) or LBFGS (fastest when unconstrained)",
+        help="FIRE (robust to rough starts; default) or LBFGS (fewest steps on smooth "
+        "energies, walls included)",
     )
     rel.add_argument(
         "--inside-sphere",

@@ -30,6 +30,7 @@ from opifex.geometry._numerics import safe_norm
 from opifex.geometry.molecular import PeriodicCell, radius_graph
 
 from . import _atom_constraints as ac
+from ._relax_solvers import LBFGS
 
 TRACES = {"relax": 0}  # incremented at trace time: lets tests prove there was no retrace
 
@@ -109,11 +110,12 @@ def _evaluate(config, dyn, energy, constraints, ctx):
     objective = objective_fn(config, dyn, energy)
 
     def evaluate(z, graph):
+        """(H, E, projected forces, unprojected forces) at the rows z."""
         (h, e), g = jax.value_and_grad(objective, has_aux=True)(z, graph)
-        f = -g
+        raw = f = -g
         if not config["relax_cell"]:
             f = ac.project_forces(constraints, z, f, ctx, config["sweeps"])
-        return h, e, f
+        return h, e, f, raw
 
     return evaluate
 
@@ -173,9 +175,13 @@ def _native(config, dyn):
     start_violation = ac.violations(constraints, x0, ctx)
     feasible = jnp.all(start_violation <= dyn["tol"])
 
-    def tangent_at(z):
+    def tangent_at(z, raw):
         if config["relax_cell"] or not constraints:
             return lambda v: v
+        if isinstance(solver, LBFGS):
+            # a quasi-Newton direction is not the force: it keeps no normal component where
+            # the forces press an atom onto a wall (`project_direction`)
+            return lambda v: ac.project_directions(constraints, z, v, raw, ctx, config["sweeps"])
         return lambda v: ac.project_forces(constraints, z, v, ctx, config["sweeps"])
 
     def finite(h, f):
@@ -217,7 +223,7 @@ def _native(config, dyn):
         old = lambda new, prev: jnp.where(stopped, prev, new)  # noqa: E731
         z, step = c["z"], c["step"]
         graph, overflow, x_build = _refresh(config, dyn, z, c["graph"], c["overflow"], c["x_build"])
-        h, e, f = evaluate(z, graph)
+        h, e, f, raw = evaluate(z, graph)
         traj_x, traj_e = c["traj_x"], c["traj_e"]
         if record:
             x, _ = unpack(config, dyn, z)
@@ -225,7 +231,7 @@ def _native(config, dyn):
             traj_e = traj_e.at[step].set(old(e, traj_e[step]))
         done = (step >= max_steps) | (_max_force(f) <= fmax) | ~feasible | overflow | ~finite(h, f)
         done = stopped | done
-        dx, state = solver.step(c["state"], z, f, tangent_at(z), frozen=done, window=window)
+        dx, state = solver.step(c["state"], z, f, tangent_at(z, raw), frozen=done, window=window)
         graph = jax.tree_util.tree_map(old, graph, c["graph"])
         return dict(
             z=jnp.where(done, z, project(z + dx)),

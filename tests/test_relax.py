@@ -302,6 +302,30 @@ def test_walls_closed_form():
     assert all(v <= res.constraint_tol for v in res.violations.values())
 
 
+def test_lbfgs_squeezes_lj13_into_a_sphere(minima):
+    # LJ13 pressed into a sphere of radius 1 about its centre: the minimum is the regular
+    # icosahedron with its 12 outer atoms on the sphere and the centre atom at the centre
+    # (the free cluster's radius is 1.09).  Its energy in closed form: 12 centre pairs at
+    # r = 1, 30 edges a = 1 / sin(2 pi / 5), 30 pairs at phi a, 6 antipodal pairs at 2.
+    # Twelve atoms are pressed onto the wall at once; a quasi-Newton direction that kept
+    # inward components there made LBFGS cycle on and off the wall (3000 steps, fmax 43).
+    u = lambda r: 4 * (r**-12 - r**-6)  # noqa: E731
+    a = 1 / math.sin(2 * math.pi / 5)
+    phi = (1 + math.sqrt(5)) / 2
+    closed_form = 12 * u(1.0) + 30 * u(a) + 30 * u(phi * a) + 6 * u(2.0)
+    gm, noisy, _ = minima["LJ13"]
+    start = noisy[0] - noisy[0].mean(axis=0) + gm.mean(axis=0)
+    centre = jnp.asarray(gm.mean(axis=0))
+    wall = KeepInside(Sphere(center=centre, radius=1.0))
+    res = relax(argon(start), LJ, constraints=[wall], solver=LBFGS_SOLVER, fmax=1e-6,
+                max_steps=500)  # fmt: skip
+    assert res.success, res.message
+    assert res.steps < 100  # 23 steps (FIRE: 177)
+    assert abs(float(res.energy) - closed_form) < 1e-9
+    radii = np.linalg.norm(np.asarray(res.positions) - np.asarray(centre), axis=1)
+    assert np.sum(np.abs(radii - 1.0) < 1e-9) == 12 and radii.max() <= 1.0 + res.constraint_tol
+
+
 def test_water_in_exclusion_domain():
     # the guide's setting: a box around a "solute" minus 2.0 balls around its atoms; a water
     # (harmonic O-H bonds, H-O-H angle) is pulled by its oxygen into the first ball
