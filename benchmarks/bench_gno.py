@@ -10,7 +10,9 @@ weights.  Memory is XLA's own account of the compiled executable
 is the peak the program needs on this backend, not a sampled RSS.
 
 Dense peer: the same operator written with an n x n adjacency (messages for every pair,
-(n, n, hidden), masked by the adjacency and averaged) -- run where n^2 x hidden fits.
+(n, n, hidden), masked by the adjacency and averaged) -- run where n^2 x hidden fits.  The
+two are compared node by node (the operator without its readout): the largest difference
+over all nodes relative to the largest output.
 
 Run: python benchmarks/bench_gno.py [--edges 1000 3000 ...]
 """
@@ -47,8 +49,9 @@ def _graph(n_edges_target: int, seed: int = 0):
     return nodes, jnp.stack([g.senders, g.receivers], axis=1), feats
 
 
-def _dense_peer(model: GraphNeuralOperator):
-    """The operator on a dense adjacency: (n, n, 4) edge features, (n, n, h) messages."""
+def _dense_peer(model: GraphNeuralOperator, per_node: bool = False):
+    """The operator on a dense adjacency: (n, n, 4) edge features, (n, n, h) messages; the
+    summed readout, or with `per_node` every node's output (for the comparison)."""
 
     def apply(params, nodes, adjacency, pair_features):
         m = nnx.merge(*params)
@@ -62,7 +65,8 @@ def _dense_peer(model: GraphNeuralOperator):
             msg = jnp.einsum("xyr,yro->xyo", phi, t) + (v @ layer.kernel_c[...])[None, :, :]
             integral = jnp.sum(w[:, :, None] * msg, axis=1)
             v = layer.activation(v @ layer.w[...] + layer.b[...][None, :] + integral)
-        return jnp.sum(v @ m.proj_w[...] + m.proj_b[...][None, :], axis=0)
+        out = v @ m.proj_w[...] + m.proj_b[...][None, :]
+        return out if per_node else jnp.sum(out, axis=0)
 
     return apply
 
@@ -119,7 +123,16 @@ def _bench_one(target: int, reps: int) -> dict:
         d_args = ((graphdef, params), *_dense_inputs(nodes, edges, feats))
         d_c, d_compile, d_mem = _compiled(dense, *d_args)
         fns["dense_fwd"] = lambda: jax.block_until_ready(d_c(*d_args))
-        ours, theirs = f_c(*args), d_c(*d_args)
+
+        # compared node by node (the summed readout is one float32 number per graph, equal
+        # to the last bit or not by chance): the operator without its readout, both ways
+        def per_node(p, nodes, edges, feats):
+            m = nnx.merge(graphdef, p)
+            m.readout = None
+            return m(nodes, edges, feats)
+
+        ours = jax.jit(per_node)(*args)
+        theirs = jax.jit(_dense_peer(model, per_node=True))(*d_args)
         row["dense_rel_err"] = float(jnp.max(jnp.abs(ours - theirs)) / jnp.max(jnp.abs(ours)))
         row["dense_compile_s"] = d_compile
         row["mem_dense_fwd_bytes"] = d_mem
