@@ -48,7 +48,7 @@ from .energies._base import check_indices
 _BOND_NEWTON_STEPS = 20
 _WALL_STEPS = 8
 _PAIR_STEPS = 50
-_PAIR_FORCE_STEPS = 10
+_PAIR_FORCE_STEPS = 500  # dual steps of MinimumDistance's force projection (a cap)
 
 
 class AtomContext(NamedTuple):
@@ -474,9 +474,8 @@ class MinimumDistance(AbstractAtomConstraint):
     Dense over the selected pairs (minimum image in a cell).  Positions: each violating pair
     is pushed apart along its axis by its gap, shared between the free atoms, each atom's
     total push divided by its number of violating pairs (a damped Jacobi sweep, repeated
-    while violated).  Forces: on contact pairs (gap >= -active) the closing part of the relative
-    force is removed, the same damped Jacobi way: exact for isolated contacts, an
-    approximation of the cone projection where contacts share atoms.
+    while violated).  Forces: the exact projection onto the cone of forces that close no
+    contact pair (gap >= -active), by projected steps on its dual (see `project_forces`).
     """
 
     distance: Float[Array, ""] = eqx.field(converter=_positive_scalar)
@@ -533,17 +532,48 @@ class MinimumDistance(AbstractAtomConstraint):
         return jnp.max(jnp.maximum(gap, 0.0))
 
     def project_forces(self, x, f, ctx):
+        # The Euclidean projection of f (free atoms only) onto the cone of forces that close
+        # no contact pair: (f'_b - f'_a) . u_ab >= 0 wherever |x_b - x_a| <= d_min.  By KKT,
+        # f'_a = f_a - sum_b lam_ab share_ab u_ab with multipliers lam >= 0 (symmetric), each
+        # pair's closing rate >= 0 and zero where lam > 0.  The multipliers come from
+        # projected gradient steps on the dual, lam <- max(0, lam - w closing(lam))
+        # (Bertsekas, Nonlinear Programming, 3rd ed., sec. 2.3 and 6.1); w = 1 / (largest
+        # number of contacts of an atom) bounds the dual Hessian's largest eigenvalue
+        # (Gershgorin), so the steps converge.  Isolated contacts take one step; pairs that
+        # share atoms need more (a plain sweep of corrections, without multipliers that can
+        # shrink again, over-corrects them: 0.09 off the projection for four atoms in a
+        # rhombus).
         u, d, share, pair = self._pairs(x, ctx)
         contact = pair & (d <= self.distance.astype(x.dtype) + ctx.active)
+        dtype = f.dtype
+        degree = jnp.max(jnp.sum(contact, axis=1))
+        w = 1.0 / jnp.maximum(degree, 1).astype(dtype)
+        scale = jnp.maximum(jnp.max(jnp.abs(f)), jnp.finfo(dtype).tiny)
 
-        def sweep(_, f):
-            closing = vdot(f[None, :, :] - f[:, None, :], u)  # (f_b - f_a) . u_ab
-            c = jnp.where(contact, jnp.minimum(closing, 0.0), 0.0)
-            count = jnp.maximum(jnp.sum(c < 0, axis=1), 1).astype(f.dtype)
-            # atom a takes share_ab of the removal: f_a += share_ab c_ab u_ab
-            return f + jnp.sum((share * c)[..., None] * u, axis=1) / count[:, None]
+        def forces(lam):
+            return f - jnp.sum((share * lam)[..., None] * u, axis=1)
 
-        return jax.lax.fori_loop(0, _PAIR_FORCE_STEPS, sweep, f)
+        def closing(lam):
+            g = forces(lam)
+            return vdot(g[None, :, :] - g[:, None, :], u)  # (f'_b - f'_a) . u_ab, symmetric
+
+        def kkt(lam, c):
+            # infeasibility and complementarity, in force units
+            slack = jnp.maximum(-c, 0.0) + jnp.where(lam > 0, jnp.abs(c), 0.0)
+            return jnp.max(jnp.where(contact, slack, 0.0))
+
+        def cond(carry):
+            lam, c, it = carry
+            return (it < _PAIR_FORCE_STEPS) & (kkt(lam, c) > 64 * eps(dtype) * scale)
+
+        def body(carry):
+            lam, c, it = carry
+            lam = jnp.where(contact, jnp.maximum(lam - w * c, 0.0), 0.0)
+            return lam, closing(lam), it + 1
+
+        lam0 = jnp.zeros(contact.shape, dtype)
+        lam, _, _ = jax.lax.while_loop(cond, body, (lam0, closing(lam0), jnp.int32(0)))
+        return forces(lam)
 
     def violation(self, x, ctx):
         _, d, _, pair = self._pairs(x, ctx)

@@ -13,6 +13,7 @@ import pytest
 from scipy.optimize import minimize_scalar
 
 from fitting._atom_constraints import (
+    AtomContext,
     FixAtoms,
     FixBondLength,
     FixBondLengths,
@@ -280,6 +281,46 @@ def _pull(target_index, target, k=1.0):
         return 0.5 * k * jnp.sum((x[target_index] - target) ** 2)
 
     return energy
+
+
+def _cone_projection_nnls(x, f, free, dmin):
+    """Brute-force truth: the projection onto {f': (f'_b - f'_a) . u_ab >= 0 on contacts}
+    over the free atoms, from its dual min_{mu >= 0} |G mu + f|^2 (scipy's NNLS)."""
+    from scipy.optimize import nnls
+
+    n = len(x)
+    pairs = [(a, b) for a in range(n) for b in range(a + 1, n)
+             if np.linalg.norm(x[b] - x[a]) <= dmin + 1e-9]  # fmt: skip
+    g = np.zeros((n, 3, len(pairs)))
+    for k, (a, b) in enumerate(pairs):
+        u = (x[b] - x[a]) / np.linalg.norm(x[b] - x[a])
+        g[a, :, k] -= u
+        g[b, :, k] += u
+    idx = np.flatnonzero(free)
+    g, fv = g[idx].reshape(-1, len(pairs)), f[idx].ravel()
+    mu, _ = nnls(g, -fv)
+    out = f.copy()
+    out[idx] = (fv + g @ mu).reshape(-1, 3)
+    return out
+
+
+def test_minimum_distance_force_projection_is_the_exact_cone_projection():
+    # a rhombus of four atoms at contact (five contact pairs sharing atoms) and a far atom:
+    # the projection must equal the brute-force one, with and without a fixed atom
+    x = np.array([[0, 0, 0], [1, 0, 0], [0.5, np.sqrt(3) / 2, 0], [0.5, -np.sqrt(3) / 2, 0],
+                  [3, 3, 3]], float)  # fmt: skip
+    # squeezing forces (toward the rhombus's centre) plus noise: every contact is pressed
+    f = -3 * (x - x[:4].mean(axis=0)) + np.random.default_rng(0).normal(size=x.shape)
+    f[4] = 0.0
+    for free in (np.ones(5, bool), np.array([False, True, True, True, True])):
+        g = np.where(free[:, None], f, 0.0)
+        ctx = AtomContext(jnp.asarray(x), jnp.ones(5), jnp.asarray(free), None,
+                          jnp.asarray(1e-6), jnp.asarray(1e-12))  # fmt: skip
+        ours = np.asarray(MinimumDistance(1.0).project_forces(jnp.asarray(x), jnp.asarray(g), ctx))
+        truth = _cone_projection_nnls(x, g, free, 1.0)
+        changed = np.linalg.norm(truth - g, axis=1) > 0.1
+        assert changed.sum() >= 3  # contacts that share atoms all change the forces
+        np.testing.assert_allclose(ours, truth, atol=1e-12)
 
 
 def test_walls_closed_form():
