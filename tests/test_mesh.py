@@ -339,6 +339,32 @@ def test_slotted_annulus_mesh():
         assert np.min(np.linalg.norm(p - np.array([0.1 * sx, y * sy]), axis=1)) < 1e-6
 
 
+def test_plate_with_two_holes_converges_at_h_0_1():
+    # the example's plate (4 x 2 minus two discs r = 0.5 at (+-1, 0)), corners given: plain
+    # forward-Euler DistMesh stopped unconverged after 500 steps here (h = 0.1, 0.11, 0.09)
+    r, centres = 0.5, np.array([[-1.0, 0.0], [1.0, 0.0]])
+    holes = [Circle(center=jnp.asarray(c), radius=r) for c in centres]
+    geom = Rectangle(center=ORIGIN, width=4.0, height=2.0) - holes[0] - holes[1]
+    corners = np.array([[-2.0, -1.0], [2.0, -1.0], [2.0, 1.0], [-2.0, 1.0]])
+    mesh, stats = triangulate(
+        geom, 0.1, fixed_points=corners, detect_corners=False, return_stats=True
+    )
+    assert stats.converged and stats.steps < 400
+    q = mesh.quality_summary()
+    assert q["min_angle_min"] > 30.0 and q["radius_ratio_min"] > 0.6
+    _check_valid_triangulation(mesh, holes=2)
+    # area = exact area + the circular segments the hole chords cut off, r^2 (t - sin t) / 2
+    # with t = 2 asin(l / 2r) (Bronshtein & Semendyayev, sec. 3.1.5)
+    p = np.asarray(mesh.points)
+    ends = p[np.asarray(mesh.boundary_edges)]
+    gap = np.linalg.norm(ends[:, :, None, :] - centres[None, None], axis=-1) - r
+    on_hole = np.any(np.all(np.abs(gap) < 1e-9, axis=1), axis=1)
+    t = 2.0 * np.arcsin(np.linalg.norm(ends[on_hole, 1] - ends[on_hole, 0], axis=1) / (2 * r))
+    segments = np.sum(0.5 * r * r * (t - np.sin(t)))
+    assert on_hole.sum() > 50
+    np.testing.assert_allclose(float(mesh.area()), 8.0 - 2 * math.pi * r * r + segments, atol=1e-12)
+
+
 def test_find_corners():
     rect = Rectangle(center=jnp.array([0.3, -0.2]), width=1.0, height=0.6)
     c = np.asarray(find_corners(rect, 0.1))

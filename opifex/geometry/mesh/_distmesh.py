@@ -36,10 +36,22 @@ from ._triangle_mesh import TriangleMesh, unique_edges
 # the forward-Euler step; ttol the retriangulation trigger and dptol the stopping tolerance,
 # both relative to h; geps the inside tolerance.
 FSCALE, DELTAT, TTOL, DPTOL, GEPS = 1.2, 0.2, 0.1, 1e-3, 1e-3
+# Heavy-ball momentum (Polyak, USSR Comput. Math. Math. Phys. 4(5), 1964): each step adds
+# MOMENTUM times the previous step's displacement.  Why: forward Euler on the compressed truss
+# is slow exactly where the mesh must still change -- a node creeping onto a straight side
+# through a flat triangle, or the truss leaving a saddle (the fixed-topology step map of the
+# plate with two holes at h = 0.1 has eigenvalues up to 1.01: 1 % growth per step) -- so
+# plain DistMesh lingered for hundreds of steps with the motion just above DPTOL h and missed
+# the 500-step cap at h = 0.07, 0.09, 0.1, 0.11 on that plate and on the slotted annulus.
+# Raising DELTAT instead is ruled out by the stiff modes (step-map eigenvalue -0.16 at 0.2:
+# forward Euler is unstable past about 0.35); momentum speeds the slow modes by 1 / (1 - 0.5)
+# and leaves the stiff ones stable (heavy ball needs DELTAT * lambda_max < 2 (1 + MOMENTUM)).
+MOMENTUM = 0.5
 
 
 class _Relaxed(NamedTuple):
     points: Array
+    velocity: Array
     steps: Array
     converged: Array
 
@@ -48,6 +60,7 @@ class _Relaxed(NamedTuple):
 def _relax(
     geometry: AbstractGeometry,
     points: Array,
+    velocity: Array,
     bars: Array,
     bar_mask: Array,
     fixed: Array,
@@ -56,13 +69,15 @@ def _relax(
     size_function: Callable | None,
 ) -> _Relaxed:
     """Force iterations on a fixed connectivity until a node drifts by TTOL * h from where it
-    was at the last triangulation, the motion stops (DPTOL * h), or `max_steps` is reached."""
+    was at the last triangulation, the motion stops (DPTOL * h), or `max_steps` is reached.
+    `velocity` is the last step's displacement (the heavy-ball memory), carried across
+    retriangulations because the nodes' positions are continuous through them."""
     n = points.shape[0]
     i, j = bars[:, 0], bars[:, 1]
     w = bar_mask.astype(points.dtype)
     start = points
 
-    def step(p):
+    def step(p, v):
         vec = p[i] - p[j]
         length = safe_norm(vec)
         if size_function is None:
@@ -76,28 +91,33 @@ def _relax(
         fvec = safe_div(force, length)[:, None] * vec
         total = jax.ops.segment_sum(fvec, i, n) - jax.ops.segment_sum(fvec, j, n)
         total = jnp.where(fixed[:, None], 0.0, total)
-        moved = p + DELTAT * total
+        moved = p + DELTAT * total + MOMENTUM * v
         d, g = sdf_and_gradient(geometry, moved)
         out = d > 0
         back = moved - safe_div(d, jnp.sum(g * g, -1))[:, None] * g
         moved = jnp.where(out[:, None], back, moved)
-        # convergence is judged on interior nodes only: boundary nodes keep being pushed
-        # outward and projected back, by design
+        # the displacement after projection is the memory: a node pushed out and projected
+        # back keeps only its tangential motion; fixed nodes keep none
+        v = jnp.where(fixed[:, None], 0.0, moved - p)
+        # convergence is judged on interior nodes only (boundary nodes keep being pushed
+        # outward and projected back, by design), and on the force step, not the momentum:
+        # Persson & Strang's test that every interior bar force is small (DPTOL h)
         motion = jnp.where(d < -GEPS * h, DELTAT * safe_norm(total), 0.0)
-        return moved, jnp.max(motion) / h
+        return moved, v, jnp.max(motion) / h
 
     def cond(state):
-        p, k, motion = state
+        p, _, k, motion = state
         drift = jnp.max(safe_norm(p - start)) / h
         return (k < max_steps) & (motion >= DPTOL) & (drift <= TTOL)
 
     def body(state):
-        p, k, _ = state
-        p, motion = step(p)
-        return p, k + 1, motion
+        p, v, k, _ = state
+        p, v, motion = step(p, v)
+        return p, v, k + 1, motion
 
-    p, k, motion = jax.lax.while_loop(cond, body, (points, jnp.asarray(0), jnp.asarray(jnp.inf)))
-    return _Relaxed(p, k, motion < DPTOL)
+    init = (points, velocity, jnp.asarray(0), jnp.asarray(jnp.inf, points.dtype))
+    p, v, k, motion = jax.lax.while_loop(cond, body, init)
+    return _Relaxed(p, v, k, motion < DPTOL)
 
 
 def _lattice(geometry: AbstractGeometry, h: float, dtype) -> np.ndarray:
@@ -197,6 +217,7 @@ def triangulate(
     h_arr = jnp.asarray(h, dtype)
 
     steps, retri, converged = 0, 0, False
+    velocity = jnp.zeros_like(jnp.asarray(p))
     while steps < max_iterations and not converged:
         tri = _triangulate(geometry, p, h)
         retri += 1
@@ -207,6 +228,7 @@ def triangulate(
         out = _relax(
             geometry,
             jnp.asarray(p),
+            velocity,
             jnp.asarray(bars),
             jnp.asarray(mask),
             is_fixed,
@@ -214,7 +236,7 @@ def triangulate(
             max_steps=jnp.asarray(max_iterations - steps),
             size_function=size_function,
         )
-        p = np.asarray(out.points)
+        p, velocity = np.asarray(out.points), out.velocity
         steps += int(out.steps)
         converged = bool(out.converged)
 
