@@ -377,6 +377,44 @@ def test_find_corners():
         find_corners(rect, 0.0)
 
 
+# find_corners(slotted_annulus(), 0.1) as the host-compacting implementation returned it
+# before the scan became one jitted kernel (the arc corners are tangent-line estimates,
+# 4e-7 from sqrt(0.24); the rewrite must not move them)
+SLOT_CORNERS_BEFORE = np.array(
+    [
+        (-0.1, -0.75),
+        (0.09999999999999996, -0.75),
+        (-0.1, -0.4898983521845244),
+        (0.1, -0.4898983505472217),
+        (0.1, 0.4898983505520823),
+        (-0.1, 0.4898983521845244),
+        (-0.1, 0.75),
+        (0.09999999999999996, 0.75),
+    ]
+)
+
+
+def _same_points(a, b, atol):
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.shape == b.shape
+    d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=-1)
+    assert d.min(axis=1).max() < atol and d.min(axis=0).max() < atol
+
+
+def test_find_corners_matches_previous_output_and_compiles_once():
+    from opifex.geometry.mesh._corners import _corner_scan
+
+    _same_points(find_corners(slotted_annulus(), 0.1), SLOT_CORNERS_BEFORE, 1e-12)
+    _same_points(
+        find_corners(square_minus_disk(), 0.1), list(itertools.product((-1, 1), repeat=2)), 1e-12
+    )
+    # a new geometry of the same structure reuses the compiled scan
+    size = _corner_scan._cache_size()
+    moved = Rectangle(center=ORIGIN, width=2.0, height=2.0) - Circle(center=ORIGIN, radius=0.45)
+    _same_points(find_corners(moved, 0.1), list(itertools.product((-1, 1), repeat=2)), 1e-12)
+    assert _corner_scan._cache_size() == size
+
+
 def test_size_function_grades_the_mesh():
     disk = Circle(center=ORIGIN, radius=1.0)
     # edges about h (1 + 2 |x - x0|): fine near (1, 0), three times coarser far away

@@ -11,8 +11,7 @@ from jaxtyping import Array, Float
 
 from .._base import AbstractGeometry
 from .._numerics import safe_div, safe_normalize
-from ._grid import structured_grid
-from ._padding import bucket, padded_apply
+from ._padding import bucket
 
 
 def sdf_and_gradient(geometry: AbstractGeometry, x: Float[Array, "n 2"]) -> tuple[Array, Array]:
@@ -63,6 +62,39 @@ def _corner_estimate(geometry: AbstractGeometry, p: Array, s: Array) -> tuple[Ar
     return jnp.where(ok[:, None], jnp.stack([x0, x1], -1), p), cos
 
 
+@functools.partial(jax.jit, static_argnums=2)
+def _near_boundary_grid(geometry: AbstractGeometry, box: Array, res: tuple[int, ...], band):
+    """Nodes of the `res` grid over `box` and whether they lie within `band` of the boundary
+    (one compile per grid shape: `band` is traced)."""
+    axes = [jnp.linspace(box[i, 0], box[i, 1], r) for i, r in enumerate(res)]
+    grid = jnp.stack([g.ravel() for g in jnp.meshgrid(*axes, indexing="ij")], axis=-1)
+    return grid, jnp.abs(geometry.distance(grid)) < band
+
+
+@jax.jit
+def _corner_scan(
+    geometry: AbstractGeometry, x: Array, valid: Array, spacing: Array, cos_thr: Array
+) -> tuple[Array, Array]:
+    """Project padded grid nodes onto the boundary, then estimate and re-project corners at
+    the three scales, masking (not dropping) the candidates whose turn fades.
+
+    Every step acts on each candidate alone, so masking gives the same numbers as the
+    host-side compaction it replaces, with one static shape: the whole scan compiles once
+    per geometry structure and capacity, the scale being a traced value in a `scan`.
+    """
+    cand = project_to_boundary(geometry, x, 8)
+
+    def refine(carry, scale):
+        c, keep = carry
+        est, cos = _corner_estimate(geometry, c, scale)
+        return (project_to_boundary(geometry, est, 8), keep & (cos < cos_thr)), None
+
+    scales = spacing * jnp.asarray([0.5, 0.125, 0.03125], x.dtype)
+    (cand, keep), _ = jax.lax.scan(refine, (cand, valid), scales)
+    keep = keep & (jnp.abs(geometry.distance(cand)) < 1e-3 * spacing)
+    return cand, keep
+
+
 def find_corners(
     geometry: AbstractGeometry, spacing: float, angle_threshold: float = 20.0
 ) -> Float[Array, "k 2"]:
@@ -92,26 +124,19 @@ def find_corners(
     dtype = geometry.bounds.dtype
     step = 0.5 * spacing
     box = np.stack([b[:, 0] - spacing, b[:, 1] + spacing], -1)
-    res = [max(int(np.ceil((hi - lo) / step)) + 1, 2) for lo, hi in box]
-    grid, _ = structured_grid(jnp.asarray(box, dtype), res)
-    near = np.asarray(jnp.abs(geometry.distance(grid)) < spacing)
-    # one padded capacity for every round, so each kernel compiles once per geometry
-    cap = bucket(int(near.sum()))
-    cand = padded_apply(
-        lambda x: project_to_boundary(geometry, x, 8), grid[np.flatnonzero(near)], size=cap
+    res = tuple(max(int(np.ceil((hi - lo) / step)) + 1, 2) for lo, hi in box)
+    sp = jnp.asarray(spacing, dtype)
+    grid, near = _near_boundary_grid(geometry, jnp.asarray(box, dtype), res, sp)
+    idx = np.flatnonzero(np.asarray(near))
+    # padded to a power of two so that geometries of one structure share the compiled scan
+    cap = bucket(idx.size)
+    x = np.zeros((cap, 2), np.dtype(dtype))
+    x[: idx.size] = np.asarray(grid)[idx]
+    cos_thr = jnp.asarray(np.cos(np.deg2rad(angle_threshold)), dtype)
+    cand, keep = _corner_scan(
+        geometry, jnp.asarray(x), jnp.asarray(np.arange(cap) < idx.size), sp, cos_thr
     )
-    cos_thr = float(np.cos(np.deg2rad(angle_threshold)))
-    # refine at s, s / 4, s / 16, keeping only the candidates that still turn sharply
-    for scale in (0.5 * spacing, 0.125 * spacing, 0.03125 * spacing):
-        if cand.shape[0] == 0:
-            break
-        sc = jnp.asarray(scale, dtype)
-        est, cos = padded_apply(lambda x, sc=sc: _corner_estimate(geometry, x, sc), cand, size=cap)
-        est = padded_apply(lambda x: project_to_boundary(geometry, x, 8), est, size=cap)
-        cand = est[cos < cos_thr]
-    if cand.shape[0]:
-        cand = cand[np.abs(padded_apply(geometry.distance, cand, size=cap)) < 1e-3 * spacing]
-    cand_np = np.asarray(cand, np.float64)
+    cand_np = np.asarray(cand, np.float64)[np.asarray(keep)]
     kept: list[np.ndarray] = []
     for c in cand_np:
         if all(np.linalg.norm(c - k) > spacing for k in kept):
