@@ -34,32 +34,33 @@ def project_to_boundary(geometry: AbstractGeometry, x: Array, steps: int = 6) ->
     return jax.lax.fori_loop(0, steps, lambda _, y: project_step(geometry, y), x)
 
 
-@jax.jit
-def _normals(geometry: AbstractGeometry, x: Array) -> Array:
-    return safe_normalize(sdf_and_gradient(geometry, x)[1])
+def _project_with_normals(geometry: AbstractGeometry, x: Array, steps: int = 8):
+    """`steps` Newton steps onto the boundary, then the SDF and unit normal at the result.
+
+    One loop of `steps + 1` SDF-and-gradient evaluations whose last step is not taken: the
+    value and gradient are traced (and compiled) once, not once for the projection and once
+    more for the normals."""
+
+    def body(k, state):
+        y, _, _ = state
+        d, g = sdf_and_gradient(geometry, y)
+        step = jnp.where(k < steps, safe_div(d, jnp.sum(g * g, axis=-1)), 0.0)
+        return y - step[:, None] * g, d, safe_normalize(g)
+
+    zero = jnp.zeros(x.shape[0], x.dtype)
+    return jax.lax.fori_loop(0, steps + 1, body, (x, zero, jnp.zeros_like(x)))
 
 
-@jax.jit
-def _corner_estimate(geometry: AbstractGeometry, p: Array, s: Array) -> tuple[Array, Array]:
-    """From boundary points p, step +-s along the tangent, project back, and intersect the
-    two tangent lines.  Returns the (unprojected) estimates and the cosine of the turning
-    angle between the normals on either side."""
-    n = _normals(geometry, p)
-    t = jnp.stack([-n[:, 1], n[:, 0]], axis=-1)
-    # both sides in one projection loop: one loop body to compile instead of two
-    ab = project_to_boundary(geometry, jnp.concatenate([p + s * t, p - s * t]), 8)
-    nab = _normals(geometry, ab)
-    k = p.shape[0]
-    a, b, na, nb = ab[:k], ab[k:], nab[:k], nab[k:]
-    cos = jnp.sum(na * nb, axis=-1)
-    # solve na . x = na . a, nb . x = nb . b (Cramer's rule); parallel lines keep p
+def _tangent_intersection(a: Array, b: Array, na: Array, nb: Array, fallback: Array) -> Array:
+    """Intersection of the tangent lines na . x = na . a and nb . x = nb . b (Cramer's rule);
+    nearly parallel lines (|det| <= 1e-6) give `fallback`."""
     det = na[:, 0] * nb[:, 1] - na[:, 1] * nb[:, 0]
     ra, rb = jnp.sum(na * a, -1), jnp.sum(nb * b, -1)
     ok = jnp.abs(det) > 1e-6
     safe = jnp.where(ok, det, 1.0)
     x0 = (ra * nb[:, 1] - rb * na[:, 1]) / safe
     x1 = (na[:, 0] * rb - nb[:, 0] * ra) / safe
-    return jnp.where(ok[:, None], jnp.stack([x0, x1], -1), p), cos
+    return jnp.where(ok[:, None], jnp.stack([x0, x1], -1), fallback)
 
 
 @functools.partial(jax.jit, static_argnums=2)
@@ -76,23 +77,37 @@ def _corner_scan(
     geometry: AbstractGeometry, x: Array, valid: Array, spacing: Array, cos_thr: Array
 ) -> tuple[Array, Array]:
     """Project padded grid nodes onto the boundary, then estimate and re-project corners at
-    the three scales, masking (not dropping) the candidates whose turn fades.
+    the three scales s = spacing / 2, / 8, / 32, masking (not dropping) the candidates whose
+    turn fades.
 
-    Every step acts on each candidate alone, so masking gives the same numbers as the
-    host-side compaction it replaces, with one static shape: the whole scan compiles once
-    per geometry structure and capacity, the scale being a traced value in a `scan`.
+    At each scale, from a boundary point c with tangent t, the points c +- s t are projected
+    back, the cosine of the angle between their normals is the turn, and the intersection of
+    their tangent lines is the new estimate, projected again.  All seven projections (the
+    first, then two per scale) run as the same `scan` step on a `(2 cap, 2)` array -- the
+    sides in one step, the estimate (twice) in the next -- so the SDF and its gradient are
+    compiled once.  Every step acts on each candidate alone, so masking gives the numbers of
+    the host-side compaction it replaced, with one static shape and the scale traced.
     """
-    cand = project_to_boundary(geometry, x, 8)
-
-    def refine(carry, scale):
-        c, keep = carry
-        est, cos = _corner_estimate(geometry, c, scale)
-        return (project_to_boundary(geometry, est, 8), keep & (cos < cos_thr)), None
-
+    cap = x.shape[0]
     scales = spacing * jnp.asarray([0.5, 0.125, 0.03125], x.dtype)
-    (cand, keep), _ = jax.lax.scan(refine, (cand, valid), scales)
-    keep = keep & (jnp.abs(geometry.distance(cand)) < 1e-3 * spacing)
-    return cand, keep
+
+    def half_step(carry, j):
+        c, nc, dc, est, keep = carry
+        sides = j % 2 == 1  # odd steps project c +- s t, even ones the current estimate
+        s = scales[jnp.maximum(j - 1, 0) // 2]
+        t = jnp.stack([-nc[:, 1], nc[:, 0]], axis=-1)
+        inp = jnp.where(sides, jnp.concatenate([c + s * t, c - s * t]), jnp.concatenate([est, est]))
+        y, d, n = _project_with_normals(geometry, inp)
+        a, b, na, nb = y[:cap], y[cap:], n[:cap], n[cap:]
+        turned = jnp.sum(na * nb, axis=-1) < cos_thr
+        est = jnp.where(sides, _tangent_intersection(a, b, na, nb, c), est)
+        keep = jnp.where(sides, keep & turned, keep)
+        c, nc, dc = (jnp.where(sides, old, new) for old, new in ((c, a), (nc, na), (dc, d[:cap])))
+        return (c, nc, dc, est, keep), None
+
+    init = (x, jnp.zeros_like(x), jnp.zeros(cap, x.dtype), x, valid)
+    (c, _, dc, _, keep), _ = jax.lax.scan(half_step, init, jnp.arange(7))
+    return c, keep & (jnp.abs(dc) < 1e-3 * spacing)
 
 
 def find_corners(
