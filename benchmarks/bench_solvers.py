@@ -3,8 +3,9 @@ solvers on the same problems, in one run (the numbers behind docs/solvers.md).
 
 - (a) `fit_shape` solvers on two float64 problems: a circle from 10^4 noisy boundary points
   (well conditioned) and an annulus (difference of two circles) from 5000 points started
-  0.1 off-centre with both radii 25 % off.  Steps, compile time, best-of-5 solve time, and
-  the largest parameter difference from the Levenberg-Marquardt solution.
+  0.1 off-centre with both radii 25 % off.  Steps, compile time, best-of-15 solve time
+  (the solvers taking turns), and the largest parameter difference from the
+  Levenberg-Marquardt solution.
 - (b) robust losses: the circle with 20 % uniform outliers, each loss at scale 0.01; the
   centre and radius errors against the truth.
 - (c) `relax` solvers on LJ38 from the global minimum + 0.1 sigma noise (one seed, fmax

@@ -361,7 +361,7 @@ def test_lbfgs_squeezes_lj13_into_a_sphere(minima):
     res = relax(argon(start), LJ, constraints=[wall], solver=LBFGS_SOLVER, fmax=1e-6,
                 max_steps=500)  # fmt: skip
     assert res.success, res.message
-    assert res.steps < 100  # 23 steps (FIRE: 177)
+    assert res.steps < 100  # 25 steps from this start (FIRE: 187)
     assert abs(float(res.energy) - closed_form) < 1e-9
     radii = np.linalg.norm(np.asarray(res.positions) - np.asarray(centre), axis=1)
     assert np.sum(np.abs(radii - 1.0) < 1e-9) == 12 and radii.max() <= 1.0 + res.constraint_tol
