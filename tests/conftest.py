@@ -14,9 +14,24 @@ if os.environ.get("OPIFEX_TEST_XLA_OPT", "0") != "default":
     if "xla_backend_optimization_level" not in flags:
         os.environ["XLA_FLAGS"] = (flags + " --xla_backend_optimization_level=0").strip()
 
+import tempfile
+
 import jax
 
 jax.config.update("jax_enable_x64", True)
+
+# One compilation cache shared by the xdist workers of a run (a fresh folder per run, so
+# nothing is reused between runs): a program that several test files build (the same
+# geometry's distance, the same solver on the same structure) compiles once instead of once
+# per file.  OPIFEX_TEST_XLA_CACHE=off disables it.
+if os.environ.get("OPIFEX_TEST_XLA_CACHE", "on") != "off":
+    _run = os.environ.get("PYTEST_XDIST_TESTRUNUID") or f"pid{os.getpid()}"
+    jax.config.update(
+        "jax_compilation_cache_dir",
+        os.path.join(tempfile.gettempdir(), f"opifex-test-xla-cache-{_run}"),
+    )
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 import jax.numpy as jnp  # noqa: E402
