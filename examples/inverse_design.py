@@ -35,8 +35,6 @@ Run: python examples/inverse_design.py [--fast] [--out inverse_design_out]
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import pathlib
 import sys
 import time
@@ -53,6 +51,7 @@ from opifex.geometry import Circle, Rectangle, difference
 from opifex.neural.operators.graph import GraphNeuralOperator
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))  # the examples' helpers
+from _results import write_json
 from _svg import line_chart
 
 jax.config.update("jax_enable_x64", True)
@@ -70,16 +69,6 @@ def plate(radius) -> object:
     """The square plate minus the hole of the given radius."""
     square = Rectangle(center=jnp.zeros(2), width=2.0, height=2.0)
     return difference(square, Circle(center=jnp.array([0.3, 0.2]), radius=radius))
-
-
-def _write_json(path: pathlib.Path, payload: dict) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(json.dumps(payload, indent=2), encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def train(s: dict, seed: int):
@@ -229,7 +218,7 @@ def main(argv=None) -> dict:
         "compile_s": {"train": result.compile_time, "design": res.compile_time},
         "total_s": time.perf_counter() - t0,
     }
-    _write_json(args.out / "results.json", payload)
+    write_json(args.out / "results.json", payload)
     print(f"wrote {args.out / 'results.json'} and {args.out / 'design.svg'}")
     return payload
 

@@ -30,9 +30,8 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
-import os
 import pathlib
+import sys
 import time
 
 import jax
@@ -42,6 +41,9 @@ import numpy as np
 from fitting.energies import LennardJones, forces
 from opifex.geometry import PeriodicCell, radius_graph
 from opifex.geometry.molecular import allocate_radius_graph
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))  # the examples' helpers
+from _results import write_json
 
 jax.config.update("jax_enable_x64", True)
 
@@ -76,16 +78,6 @@ def brute_force_distances(x: np.ndarray, lattice: np.ndarray, cutoff: float) -> 
 def lj_shifted(r: float, rc: float) -> float:
     u = lambda t: 4.0 * (t**-12 - t**-6)  # noqa: E731
     return u(r) - u(rc)
-
-
-def _write_json(path: pathlib.Path, payload: dict) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(json.dumps(payload, indent=2), encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def main(argv=None) -> dict:
@@ -192,7 +184,7 @@ def main(argv=None) -> dict:
         "force_component": float(f_r[atom, axis]),
         "force_central_difference": fd,
     }
-    _write_json(args.out / "results.json", payload)
+    write_json(args.out / "results.json", payload)
     print(f"wrote {args.out / 'results.json'}")
     return payload
 

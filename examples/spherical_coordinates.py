@@ -21,9 +21,8 @@ Run: python examples/spherical_coordinates.py [--fast] [--out spherical_coordina
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import pathlib
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -31,6 +30,9 @@ import numpy as np
 
 from opifex.geometry import coordinates as C
 from opifex.geometry.algebra import SE3Group, SO3Group
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))  # the examples' helpers
+from _results import write_json
 
 jax.config.update("jax_enable_x64", True)
 
@@ -44,16 +46,6 @@ def rotation_matrix(v: np.ndarray) -> np.ndarray:
     k = v / a
     K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
     return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
-
-
-def _write_json(path: pathlib.Path, payload: dict) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(json.dumps(payload, indent=2), encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def main(argv=None) -> dict:
@@ -135,7 +127,7 @@ def main(argv=None) -> dict:
         "chain_error": err_chain,
         "se3_error": err_se3,
     }
-    _write_json(args.out / "results.json", payload)
+    write_json(args.out / "results.json", payload)
     print(f"wrote {args.out / 'results.json'}")
     return payload
 

@@ -20,8 +20,6 @@ Run: python examples/train_potential_and_relax.py [--fast] [--out train_potentia
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import pathlib
 import sys
 import time
@@ -38,6 +36,7 @@ from opifex.geometry import MolecularGeometry
 from opifex.neural.operators.graph import GraphNeuralOperator
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))  # the examples' helpers
+from _results import write_json
 from _svg import line_chart
 
 jax.config.update("jax_enable_x64", True)
@@ -49,16 +48,6 @@ SETTINGS = {
     "full": {"atoms": 7, "configs": 1024, "hidden": 32, "epochs": 100, "batch": 32, "starts": 16},
 }
 AT_MINIMUM = 0.01  # epsilon: a relaxation "reached" a minimum this close to its energy
-
-
-def _write_json(path: pathlib.Path, payload: dict) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(json.dumps(payload, indent=2), encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def train(s: dict, seed: int):
@@ -170,7 +159,7 @@ def main(argv=None) -> dict:
         "train_s": result.train_time,
         "total_s": time.perf_counter() - t0,
     }
-    _write_json(args.out / "results.json", payload)
+    write_json(args.out / "results.json", payload)
     print(f"wrote {args.out / 'results.json'} and {args.out / 'loss_curve.svg'}")
     return payload
 

@@ -639,30 +639,9 @@ def project_positions(constraints, x, ctx, sweeps: int):
     return x
 
 
-def project_forces(constraints, x, f, ctx, sweeps: int):
-    """Apply every constraint's force projection in turn (`sweeps` rounds when several
-    constraints interact), `FixAtoms` last."""
-    others = [c for c in constraints if not isinstance(c, FixAtoms)]
-    fixed = [c for c in constraints if isinstance(c, FixAtoms)]
-    rounds = sweeps if len(others) > 1 else 1
-    for c in fixed:
-        f = c.project_forces(x, f, ctx)
-
-    def one_round(_, f):
-        for c in others:
-            f = c.project_forces(x, f, ctx)
-        return f
-
-    if others:
-        f = jax.lax.fori_loop(0, rounds, one_round, f) if rounds > 1 else one_round(0, f)
-    for c in fixed:
-        f = c.project_forces(x, f, ctx)
-    return f
-
-
-def project_directions(constraints, x, v, f, ctx, sweeps: int):
-    """`project_forces` for a step direction v, each constraint's `project_direction` with
-    the unprojected forces f (the same order and rounds)."""
+def _project_vector(constraints, x, v, ctx, sweeps: int, step):
+    """`step(c, v)` for every constraint but `FixAtoms` (`sweeps` rounds when several
+    interact), with `FixAtoms`' force projection before and after."""
     others = [c for c in constraints if not isinstance(c, FixAtoms)]
     fixed = [c for c in constraints if isinstance(c, FixAtoms)]
     rounds = sweeps if len(others) > 1 else 1
@@ -671,7 +650,7 @@ def project_directions(constraints, x, v, f, ctx, sweeps: int):
 
     def one_round(_, v):
         for c in others:
-            v = c.project_direction(x, v, f, ctx)
+            v = step(c, v)
         return v
 
     if others:
@@ -679,6 +658,20 @@ def project_directions(constraints, x, v, f, ctx, sweeps: int):
     for c in fixed:
         v = c.project_forces(x, v, ctx)
     return v
+
+
+def project_forces(constraints, x, f, ctx, sweeps: int):
+    """Apply every constraint's force projection in turn (`sweeps` rounds when several
+    constraints interact), `FixAtoms` first and last."""
+    return _project_vector(constraints, x, f, ctx, sweeps, lambda c, v: c.project_forces(x, v, ctx))
+
+
+def project_directions(constraints, x, v, f, ctx, sweeps: int):
+    """`project_forces` for a step direction v: each constraint's `project_direction` with
+    the unprojected forces f (the same order and rounds)."""
+    return _project_vector(
+        constraints, x, v, ctx, sweeps, lambda c, w: c.project_direction(x, w, f, ctx)
+    )
 
 
 def violations(constraints, x, ctx) -> Float[Array, " k"]:

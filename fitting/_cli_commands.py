@@ -28,7 +28,7 @@ from ._cli_io import (
     write_json,
 )
 from ._cli_model import ModelFile
-from ._cli_plot import lines, scatter
+from ._cli_plot import lines, loss_curves, scatter
 
 # ---------------------------------------------------------------- fit-shape
 
@@ -514,17 +514,7 @@ def run_train(args: argparse.Namespace) -> int:
         write_json(out / "train_report.json", report),
     ]
     if not args.no_plot:
-        epochs = list(range(1, len(h["train_loss"]) + 1))
-        files.append(
-            lines(
-                out / "loss",
-                {"train": (epochs, h["train_loss"]), "validation": (epochs, h["val_loss"])},
-                x_label="epoch",
-                y_label="loss",
-                log_y=True,
-                title=f"train: {ds['kind']}",
-            )
-        )
+        files.append(loss_curves(out / "loss", h, y_label="loss", title=f"train: {ds['kind']}"))
     print(
         f"train: {result.epochs_run} epochs ({result.stop_reason}), best epoch "
         f"{result.best_epoch + 1}, compile {result.compile_time:.1f} s, "

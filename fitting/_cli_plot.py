@@ -115,6 +115,13 @@ def lines(
     return _svg_lines(Path(f"{stem}.svg"), series, x_label, y_label, log_y, title, hline)
 
 
+def loss_curves(stem: Path, history: dict, *, y_label: str, title: str) -> Path:
+    """Training and validation loss per epoch of a `train_operator` history, log scale."""
+    epochs = list(range(1, len(history["train_loss"]) + 1))
+    series = {"train": (epochs, history["train_loss"]), "validation": (epochs, history["val_loss"])}
+    return lines(stem, series, x_label="epoch", y_label=y_label, log_y=True, title=title)
+
+
 # ---------------------------------------------------------------- SVG fallback
 
 _W, _H, _PAD = 640, 420, (70, 20, 30, 50)  # width, height, (left, right, top, bottom)

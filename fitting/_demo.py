@@ -42,7 +42,7 @@ from opifex.geometry import (
 )
 
 from ._cli_io import CliError, progress, write_json
-from ._cli_plot import lines, scatter
+from ._cli_plot import lines, loss_curves, scatter
 
 SETTINGS = {
     "fast": {
@@ -366,17 +366,12 @@ def _train(s: dict, seed: int, out: Path, plots: bool) -> dict:
         "history": h,
     }
     if plots:
-        epochs = list(range(1, len(h["train_loss"]) + 1))
         result["plot"] = str(
-            lines(
-                out / "train_lj5_loss",
-                {"train": (epochs, h["train_loss"]), "validation": (epochs, h["val_loss"])},
-                x_label="epoch",
-                y_label="energy + force loss",
-                log_y=True,
+            loss_curves(
+                out / "train_lj5_loss", h, y_label="energy + force loss",
                 title="GNO potential on LJ5 clusters",
             )
-        )
+        )  # fmt: skip
     return result
 
 

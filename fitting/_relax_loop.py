@@ -30,7 +30,6 @@ from opifex.geometry._numerics import safe_norm
 from opifex.geometry.molecular import PeriodicCell, radius_graph
 
 from . import _atom_constraints as ac
-from ._relax_solvers import LBFGS
 
 TRACES = {"relax": 0}  # incremented at trace time: lets tests prove there was no retrace
 
@@ -178,11 +177,9 @@ def _native(config, dyn):
     def tangent_at(z, raw):
         if config["relax_cell"] or not constraints:
             return lambda v: v
-        if isinstance(solver, LBFGS):
-            # a quasi-Newton direction is not the force: it keeps no normal component where
-            # the forces press an atom onto a wall (`project_direction`)
-            return lambda v: ac.project_directions(constraints, z, v, raw, ctx, config["sweeps"])
-        return lambda v: ac.project_forces(constraints, z, v, ctx, config["sweeps"])
+        # a step direction (LBFGS's H f, FIRE's velocity) is not the force: it keeps no normal
+        # component where the forces press an atom onto a wall (`project_direction`)
+        return lambda v: ac.project_directions(constraints, z, v, raw, ctx, config["sweeps"])
 
     def finite(h, f):
         return jnp.isfinite(h) & jnp.all(jnp.isfinite(f))

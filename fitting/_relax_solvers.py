@@ -4,9 +4,10 @@ Both work on an (m, d) array of "rows" (atoms, plus three cell rows in a cell re
 and the matching generalised forces (minus the gradient, already projected by the
 constraints).  Each step proposes a displacement; the driver adds it, projects the positions
 and evaluates the new forces, so the solvers never see the energy function and run inside
-one `lax.while_loop` (and under `vmap` for batches).  `tangent(v)` projects any direction
-the way the forces were projected (fixed atoms, active walls), which keeps velocities and
-quasi-Newton steps feasible.
+one `lax.while_loop` (and under `vmap` for batches).  `tangent(v)` makes any direction
+admissible (fixed atoms, active walls: no normal component where the forces press an atom
+onto a wall, no outward one elsewhere on it), which keeps velocities and quasi-Newton steps
+feasible.
 
 The step is scaled so that no row moves more than `maxstep` (ASE's `determine_step` for
 L-BFGS; for FIRE this per-atom cap replaces ASE's cap on the norm of the whole step): the

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -21,12 +22,16 @@ from jaxtyping import Array, Float
 from opifex.geometry import AbstractGeometry
 
 
-def _atomic_write(path: str | os.PathLike, write) -> None:
+def _atomic_write(path: str | os.PathLike, write) -> Path:
+    """Call `write(fh)` on a fresh temporary file next to `path` (flushed and fsync-ed), then
+    rename it onto `path`; on any exception the temporary file is removed and `path` is left
+    as it was.  The folder is created if missing.  Returns `path` as a `Path`."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    # mkstemp: a fresh name per call, so two writers never share a temporary file
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with open(tmp, "xb") as fh:
+        with os.fdopen(fd, "wb") as fh:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
@@ -35,6 +40,7 @@ def _atomic_write(path: str | os.PathLike, write) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    return path
 
 
 class Identifiability(eqx.Module):
