@@ -4,6 +4,7 @@ from ._base import (
     AbstractGeometry as AbstractGeometry,
     AbstractPrimitive as AbstractPrimitive,
     BoundarySample as BoundarySample,
+    MeasureEstimate as MeasureEstimate,
 )
 from .csg import (
     BallUnion as BallUnion,

@@ -34,6 +34,19 @@ class BoundarySample(NamedTuple):
     weights: Float[Array, " n"]
 
 
+class MeasureEstimate(NamedTuple):
+    """A measure (area, volume, perimeter, surface area) and its standard error.
+
+    `stderr` is 0 where `value` is exact (primitives, and rigid motions, scalings and tags of
+    them); otherwise `value` is an unbiased Monte-Carlo estimate and `stderr` the sample
+    standard deviation of its terms over sqrt(n), so `value +- 3 stderr` covers the truth
+    with probability about 0.997.
+    """
+
+    value: Float[Array, ""]
+    stderr: Float[Array, ""]
+
+
 def _check_points(geometry: AbstractGeometry, x: ArrayLike) -> Array:
     x = as_float_array(x)
     if x.ndim == 0 or x.shape[-1] != geometry.dim:
@@ -66,6 +79,18 @@ def _normal(geometry: AbstractGeometry, x: Array) -> Array:
 @functools.partial(jax.jit, static_argnums=1)
 def _quadrature(geometry: AbstractGeometry, n_points: int, key: PRNGKeyArray) -> BoundarySample:
     return geometry._boundary_quadrature(n_points, key)
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _measure_estimate(geometry: AbstractGeometry, n: int, key: PRNGKeyArray) -> MeasureEstimate:
+    return geometry._measure_estimate(n, key)
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _boundary_measure_estimate(
+    geometry: AbstractGeometry, n: int, key: PRNGKeyArray
+) -> MeasureEstimate:
+    return geometry._boundary_measure_estimate(n, key)
 
 
 @functools.partial(jax.jit, static_argnums=1)
@@ -117,6 +142,39 @@ class AbstractGeometry(eqx.Module):
         """Static: whether the boundary is made of primitive boundaries (sharp CSG of
         primitives, possibly posed/scaled), so `_boundary_pieces` can supply candidates."""
 
+    @abc.abstractmethod
+    def _leaf_sdfs(self, x: Float[Array, " dim"]) -> Float[Array, " k"]:
+        """The oriented signed distance of every primitive leaf at one point, in the order of
+        `_boundary_pieces`: each leaf's SDF times -1 for every subtracted operand above it, so
+        its gradient on the result's boundary is the result's outward normal there.  Used to
+        find, for a boundary point, every leaf whose boundary carries it (the coincident-piece
+        rule of `opifex.geometry.sampling`)."""
+
+    @property
+    @abc.abstractmethod
+    def measure(self) -> Float[Array, ""]:
+        """Exact area (2D) or volume (3D); differentiable in the parameters.
+
+        Primitives and rigid motions, scalings and tags of them have it in closed form.  A CSG
+        result raises `ValueError`: its measure has no closed form here, and a Monte-Carlo
+        number returned as if exact would be a plausible wrong answer; use
+        `measure_estimate(n_points, key)`, which returns the value with its standard error.
+        """
+
+    @property
+    @abc.abstractmethod
+    def boundary_measure(self) -> Float[Array, ""]:
+        """Exact perimeter (2D) or surface area (3D), as `measure` (CSG results raise and
+        point to `boundary_measure_estimate`)."""
+
+    @abc.abstractmethod
+    def _measure_estimate(self, n: int, key: PRNGKeyArray) -> MeasureEstimate:
+        """Area / volume with its standard error from `n` samples (exact: stderr 0)."""
+
+    @abc.abstractmethod
+    def _boundary_measure_estimate(self, n: int, key: PRNGKeyArray) -> MeasureEstimate:
+        """Boundary measure with its standard error from `n` samples (exact: stderr 0)."""
+
     # ---------------------------------------------------------------- kernels built on _sdf
     def _normal(self, x: Float[Array, " dim"]) -> Float[Array, " dim"]:
         """Outward unit normal at one point: the normalised gradient of the SDF."""
@@ -156,6 +214,30 @@ class AbstractGeometry(eqx.Module):
         """`n_points` points uniform with respect to area (2D) or volume (3D)."""
         return _interior(self, _check_n_points(n_points), key)
 
+    def measure_estimate(self, n_points: int, key: PRNGKeyArray) -> MeasureEstimate:
+        """Area (2D) or volume (3D) with its standard error, for any geometry.
+
+        Exact (stderr 0) where `measure` is.  For sharp CSG trees of primitives it is the
+        divergence theorem, |Omega| = (1/dim) * integral over the boundary of (x - c) . n,
+        evaluated on `n_points` uniform proposals on the leaves' boundaries, of which those on
+        the result's boundary count (each coincident piece once).  Its gradient with respect
+        to the parameters is the Hadamard shape derivative, the integral of the boundary's
+        normal velocity (estimated on the same points), so a design objective can
+        differentiate the area of a CSG domain.  Smooth blends fall back to uniform points in
+        the bounding box (no gradient).
+        """
+        return _measure_estimate(self, _check_n_points(n_points), key)
+
+    def boundary_measure_estimate(self, n_points: int, key: PRNGKeyArray) -> MeasureEstimate:
+        """Perimeter (2D) or surface area (3D) with its standard error, for any geometry.
+
+        Exact (stderr 0) where `boundary_measure` is; for CSG results the fraction of
+        `n_points` proposals on the leaves' boundaries that lie on the result's boundary
+        (each coincident piece counted once) times the leaves' total measure, and for smooth
+        blends the coarea band estimate.  Not differentiable for CSG results.
+        """
+        return _boundary_measure_estimate(self, _check_n_points(n_points), key)
+
     # ---------------------------------------------------------------- CSG operators
     def __or__(self, other: AbstractGeometry) -> AbstractGeometry:
         from .csg import union
@@ -186,16 +268,6 @@ class AbstractPrimitive(AbstractGeometry):
     instead of 4.5 before this).
     """
 
-    @property
-    @abc.abstractmethod
-    def measure(self) -> Float[Array, ""]:
-        """Exact area (2D) or volume (3D)."""
-
-    @property
-    @abc.abstractmethod
-    def boundary_measure(self) -> Float[Array, ""]:
-        """Exact perimeter (2D) or surface area (3D)."""
-
     @abc.abstractmethod
     def _boundary_point(
         self, key: PRNGKeyArray
@@ -213,6 +285,24 @@ class AbstractPrimitive(AbstractGeometry):
     def _boundary_pieces(self, m: int, key: PRNGKeyArray):
         points, normals, _ = jax.vmap(self._boundary_point)(jax.random.split(key, m))
         return points, normals, jnp.full((m,), self.boundary_measure)
+
+    def _leaf_sdfs(self, x):
+        return self._sdf(x)[None]
+
+    def _measure_estimate(self, n: int, key: PRNGKeyArray) -> MeasureEstimate:
+        return MeasureEstimate(self.measure, jnp.zeros_like(self.measure))
+
+    def _boundary_measure_estimate(self, n: int, key: PRNGKeyArray) -> MeasureEstimate:
+        return MeasureEstimate(self.boundary_measure, jnp.zeros_like(self.boundary_measure))
+
+
+def no_closed_form(geometry: AbstractGeometry, what: str, estimator: str) -> ValueError:
+    """The error a CSG result raises for `measure` / `boundary_measure`."""
+    return ValueError(
+        f"the {what} of a {type(geometry).__name__} has no closed form (only primitives and "
+        f"rigid motions, scalings and tags of them do); use {estimator}(n_points, key), which "
+        "returns the Monte-Carlo value with its standard error"
+    )
 
 
 def piece_choice(u: Float[Array, ""], measures: Float[Array, " k"]) -> tuple[Array, Array]:

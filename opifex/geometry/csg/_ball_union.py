@@ -12,10 +12,15 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
-from .._base import AbstractGeometry
+from .._base import AbstractGeometry, no_closed_form
 from .._numerics import as_float_array, safe_norm, safe_normalize, vmin
 from .._validation import positive
-from ..sampling import bounding_box_interior, csg_boundary_quadrature
+from ..sampling import (
+    bounding_box_interior,
+    csg_boundary_measure_estimate,
+    csg_boundary_quadrature,
+    csg_measure_estimate,
+)
 from ..shapes._ball import unit_ball_volume
 
 
@@ -72,8 +77,25 @@ class BallUnion(AbstractGeometry):
         points = self.centers[ball] + self._radii()[ball][:, None] * dirs
         return points, dirs, jnp.full((m,), jnp.sum(areas))
 
+    def _leaf_sdfs(self, x):
+        return self._sdf(x)[None]  # one leaf: its candidates come as one block
+
+    @property
+    def measure(self) -> Float[Array, ""]:
+        raise no_closed_form(self, "area / volume", "measure_estimate")
+
+    @property
+    def boundary_measure(self) -> Float[Array, ""]:
+        raise no_closed_form(self, "boundary measure", "boundary_measure_estimate")
+
     def _boundary_quadrature(self, n: int, key: PRNGKeyArray):
         return csg_boundary_quadrature(self, n, key)
+
+    def _measure_estimate(self, n: int, key: PRNGKeyArray):
+        return csg_measure_estimate(self, n, key)
+
+    def _boundary_measure_estimate(self, n: int, key: PRNGKeyArray):
+        return csg_boundary_measure_estimate(self, n, key)
 
     def _sample_interior(self, n: int, key: PRNGKeyArray):
         return bounding_box_interior(self, n, key)

@@ -23,11 +23,15 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
-from .._base import AbstractGeometry
+from .._base import AbstractGeometry, no_closed_form
 from ..sampling import (
+    band_boundary_measure_estimate,
     band_boundary_quadrature,
     bounding_box_interior,
+    box_measure_estimate,
+    csg_boundary_measure_estimate,
     csg_boundary_quadrature,
+    csg_measure_estimate,
 )
 
 
@@ -76,10 +80,34 @@ class AbstractCSG(AbstractGeometry):
         pieces = zip(self.a._boundary_pieces(m, ka), self.b._boundary_pieces(m, kb), strict=True)
         return tuple(jnp.concatenate(pair) for pair in pieces)
 
+    # the orientation of b's leaves in the result: -1 where b is subtracted
+    b_orientation: ClassVar[float] = 1.0
+
+    def _leaf_sdfs(self, x):
+        return jnp.concatenate([self.a._leaf_sdfs(x), self.b_orientation * self.b._leaf_sdfs(x)])
+
+    @property
+    def measure(self) -> Float[Array, ""]:
+        raise no_closed_form(self, "area / volume", "measure_estimate")
+
+    @property
+    def boundary_measure(self) -> Float[Array, ""]:
+        raise no_closed_form(self, "boundary measure", "boundary_measure_estimate")
+
     def _boundary_quadrature(self, n: int, key: PRNGKeyArray):
         if self._piecewise_boundary:
             return csg_boundary_quadrature(self, n, key)
         return band_boundary_quadrature(self, n, key)  # a smooth blend somewhere below
+
+    def _measure_estimate(self, n: int, key: PRNGKeyArray):
+        if self._piecewise_boundary:
+            return csg_measure_estimate(self, n, key)
+        return box_measure_estimate(self, n, key)
+
+    def _boundary_measure_estimate(self, n: int, key: PRNGKeyArray):
+        if self._piecewise_boundary:
+            return csg_boundary_measure_estimate(self, n, key)
+        return band_boundary_measure_estimate(self, n, key)
 
     def _sample_interior(self, n: int, key: PRNGKeyArray):
         return bounding_box_interior(self, n, key)
@@ -124,6 +152,7 @@ class Difference(AbstractCSG):
     b: AbstractGeometry
 
     op_name: ClassVar[str] = "difference"
+    b_orientation: ClassVar[float] = -1.0
 
     @property
     def bounds(self) -> Float[Array, "dim 2"]:

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray
 
-from .._base import AbstractGeometry, BoundarySample
+from .._base import AbstractGeometry, BoundarySample, MeasureEstimate
 from .._numerics import as_float_array
 from .._validation import check_shape, is_traced, positive
 from ..algebra import rotation_matrix_2d, so3_exp
@@ -92,6 +92,24 @@ class Posed(AbstractGeometry):
     def _sdf(self, x):
         return self.shape._sdf(self._to_local(x))
 
+    def _leaf_sdfs(self, x):
+        return self.shape._leaf_sdfs(self._to_local(x))
+
+    # a rigid motion preserves every measure
+    @property
+    def measure(self) -> Float[Array, ""]:
+        return self.shape.measure
+
+    @property
+    def boundary_measure(self) -> Float[Array, ""]:
+        return self.shape.boundary_measure
+
+    def _measure_estimate(self, n: int, key: PRNGKeyArray) -> MeasureEstimate:
+        return self.shape._measure_estimate(n, key)
+
+    def _boundary_measure_estimate(self, n: int, key: PRNGKeyArray) -> MeasureEstimate:
+        return self.shape._boundary_measure_estimate(n, key)
+
     def _boundary_quadrature(self, n: int, key: PRNGKeyArray) -> BoundarySample:
         s = self.shape._boundary_quadrature(n, key)
         return BoundarySample(self._to_world(s.points), s.normals @ self.rotation.T, s.weights)
@@ -127,6 +145,27 @@ class Scaled(AbstractGeometry):
 
     def _sdf(self, x):
         return self.factor * self.shape._sdf(x / self.factor)
+
+    def _leaf_sdfs(self, x):
+        return self.factor * self.shape._leaf_sdfs(x / self.factor)
+
+    # a scaling by s multiplies volumes by s^dim and boundary measures by s^(dim - 1)
+    @property
+    def measure(self) -> Float[Array, ""]:
+        return self.factor**self.dim * self.shape.measure
+
+    @property
+    def boundary_measure(self) -> Float[Array, ""]:
+        return self.factor ** (self.dim - 1) * self.shape.boundary_measure
+
+    def _measure_estimate(self, n: int, key: PRNGKeyArray) -> MeasureEstimate:
+        value, stderr = self.shape._measure_estimate(n, key)
+        return MeasureEstimate(self.factor**self.dim * value, self.factor**self.dim * stderr)
+
+    def _boundary_measure_estimate(self, n: int, key: PRNGKeyArray) -> MeasureEstimate:
+        value, stderr = self.shape._boundary_measure_estimate(n, key)
+        s = self.factor ** (self.dim - 1)
+        return MeasureEstimate(s * value, s * stderr)
 
     def _boundary_quadrature(self, n: int, key: PRNGKeyArray) -> BoundarySample:
         s = self.shape._boundary_quadrature(n, key)

@@ -16,9 +16,14 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
-from .._base import AbstractGeometry
+from .._base import AbstractGeometry, no_closed_form
 from .._validation import check_shape, non_negative
-from ..sampling import band_boundary_quadrature, bounding_box_interior
+from ..sampling import (
+    band_boundary_measure_estimate,
+    band_boundary_quadrature,
+    bounding_box_interior,
+    box_measure_estimate,
+)
 from ._boolean import _check_operands, hull_bounds, overlap_bounds
 
 
@@ -55,8 +60,25 @@ class AbstractSmoothCSG(AbstractGeometry):
         # never called: `_piecewise_boundary` is False, so parents use the band sampler
         raise NotImplementedError("a smooth blend's boundary is not made of primitive pieces")
 
+    def _leaf_sdfs(self, x):
+        raise NotImplementedError("a smooth blend's boundary is not made of primitive pieces")
+
+    @property
+    def measure(self) -> Float[Array, ""]:
+        raise no_closed_form(self, "area / volume", "measure_estimate")
+
+    @property
+    def boundary_measure(self) -> Float[Array, ""]:
+        raise no_closed_form(self, "boundary measure", "boundary_measure_estimate")
+
     def _boundary_quadrature(self, n: int, key: PRNGKeyArray):
         return band_boundary_quadrature(self, n, key)
+
+    def _measure_estimate(self, n: int, key: PRNGKeyArray):
+        return box_measure_estimate(self, n, key)
+
+    def _boundary_measure_estimate(self, n: int, key: PRNGKeyArray):
+        return band_boundary_measure_estimate(self, n, key)
 
     def _sample_interior(self, n: int, key: PRNGKeyArray):
         return bounding_box_interior(self, n, key)

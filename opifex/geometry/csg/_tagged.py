@@ -59,6 +59,23 @@ class Tagged(AbstractGeometry):
     def _sdf(self, x):
         return self.shape._sdf(x)
 
+    def _leaf_sdfs(self, x):
+        return self.shape._leaf_sdfs(x)
+
+    @property
+    def measure(self) -> Float[Array, ""]:
+        return self.shape.measure
+
+    @property
+    def boundary_measure(self) -> Float[Array, ""]:
+        return self.shape.boundary_measure
+
+    def _measure_estimate(self, n: int, key: PRNGKeyArray):
+        return self.shape._measure_estimate(n, key)
+
+    def _boundary_measure_estimate(self, n: int, key: PRNGKeyArray):
+        return self.shape._boundary_measure_estimate(n, key)
+
     def _boundary_quadrature(self, n: int, key: PRNGKeyArray) -> BoundarySample:
         return self.shape._boundary_quadrature(n, key)
 

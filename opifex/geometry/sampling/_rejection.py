@@ -24,6 +24,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from .._numerics import eps, vsum
+from ._pieces import boundary_candidates
 
 MAX_ROUNDS = 2000
 MIN_PROPOSALS = 1024
@@ -77,12 +78,6 @@ def rejection_fill(
     return buf, stat_sum / jnp.maximum(rounds, 1)
 
 
-def _tolerance(geometry) -> Array:
-    bounds = jax.lax.stop_gradient(geometry.bounds)
-    scale = jnp.max(jnp.abs(bounds))
-    return 256 * eps(bounds.dtype) * (1 + scale)
-
-
 def csg_boundary_quadrature(
     geometry,
     n: int,
@@ -93,49 +88,28 @@ def csg_boundary_quadrature(
 ):
     """Uniform boundary sampling of a CSG tree from its primitives' boundaries.
 
-    Each proposal picks a leaf with probability proportional to its boundary measure and a
-    uniform point on that leaf's boundary (so proposals are uniform on the union of all leaf
-    boundaries), and is kept when it lies on the boundary of the whole tree: the tree's sharp
-    min/max SDF is zero there, and it has opposite signs a small step to either side along the
-    leaf's normal.  The zero test is the CSG set logic (a union keeps a leaf's points not
-    strictly inside the other operand, a difference keeps A's points outside B and B's points
-    inside A); the two-sided test rejects faces that operands share from opposite sides, such
-    as the internal edge of two rectangles placed side by side, which are interior to a union
-    although its SDF vanishes there.  Normals are the tree's own outward normals (so a hole's
-    normals point into the hole).  Weights are equal and sum to the Monte-Carlo estimate
-    (total leaf measure) x (surviving fraction).
+    Rounds of proposals uniform on the union of the leaves' boundaries (`boundary_candidates`)
+    are kept when they lie on the whole tree's boundary, on a piece not shared from the
+    opposite side and owned by their leaf (each coincident piece counted once, by its first
+    leaf; see `opifex.geometry.sampling._pieces`), until `n` are kept.  Normals are the
+    owning leaf's oriented normals, the result's outward normals (so a hole's normals point
+    into the hole).  Weights are equal and sum to the Monte-Carlo estimate
+    (total leaf measure) x (kept fraction).
     """
     from .._base import BoundarySample
 
     m = max(n, MIN_PROPOSALS)
-    tol = _tolerance(geometry)
+    d = geometry.dim
     dtype = geometry.bounds.dtype
 
     def propose(k):
-        k_pieces, k_leaf = jax.random.split(k)
-        points, normals, measures = jax.lax.stop_gradient(geometry._boundary_pieces(m, k_pieces))
-        leaf_measure = measures.reshape(-1, m)[:, 0]
-        if leaf_mask is not None:
-            if len(leaf_mask) != leaf_measure.shape[0]:
-                raise ValueError(
-                    f"leaf_mask has {len(leaf_mask)} entries for {leaf_measure.shape[0]} leaves"
-                )
-            leaf_measure = jnp.where(jnp.asarray(leaf_mask), leaf_measure, 0.0)
-        leaf = jax.random.categorical(k_leaf, jnp.log(leaf_measure), shape=(m,))
-        pick = leaf * m + jnp.arange(m)
-        points, normals = points[pick], normals[pick]
-        sdf = jax.vmap(geometry._sdf)
-        step = 16 * tol * normals
-        two_sided = (sdf(points + step) > 0) != (sdf(points - step) > 0)
-        on_boundary = (jnp.abs(sdf(points)) <= tol) & two_sided
-        if predicate is not None:
-            on_boundary = on_boundary & jax.vmap(predicate)(points)
-        return points, on_boundary, on_boundary * (jnp.sum(leaf_measure) / m)
+        c = jax.lax.stop_gradient(boundary_candidates(geometry, m, k, leaf_mask, predicate))
+        both = jnp.concatenate([c.points, c.normals], axis=1)
+        return both, c.keep, c.keep * (c.total / m)
 
-    points, measure = rejection_fill(key, n, m, geometry.dim, dtype, propose, what)
-    points = jax.lax.stop_gradient(points)
-    normals = jax.vmap(geometry._normal)(points)
-    return BoundarySample(points, normals, jnp.full((n,), measure / n))
+    both, measure = rejection_fill(key, n, m, 2 * d, dtype, propose, what)
+    both = jax.lax.stop_gradient(both)
+    return BoundarySample(both[:, :d], both[:, d:], jnp.full((n,), measure / n))
 
 
 def bounding_box_interior(geometry, n: int, key: PRNGKeyArray) -> Float[Array, "n dim"]:

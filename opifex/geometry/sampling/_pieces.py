@@ -1,0 +1,105 @@
+"""Which candidate points on the leaves' boundaries are on a CSG result's boundary, once.
+
+A sharp CSG tree's boundary is made of pieces of its primitive leaves' boundaries.  Candidates
+are drawn uniformly on the union of every leaf's boundary (a leaf chosen in proportion to its
+measure, then a uniform point on it) and kept by three tests:
+
+1. On the result's boundary: the tree's SDF vanishes there (the CSG set logic: a union keeps a
+   leaf's points not strictly inside the other operand, a difference keeps A's points outside
+   B and B's points inside A).
+2. Two-sided: the tree's SDF has opposite signs a small step to either side along the leaf's
+   normal.  This rejects pieces that operands share from opposite sides, such as the inner
+   seam of two rectangles placed side by side (interior to their union although the SDF
+   vanishes there), or a subtracted box flush with the inside of a face.
+3. Owned (the coincident-piece rule, DESIGN.md section 10): where several leaves carry the same
+   piece of the result's boundary with the same *oriented* normal (flush outer edges of an
+   L-shape built from two rectangles, `C | C`, a subtracted neighbour touching from outside,
+   stacked boxes), the point is counted once, by the first of those leaves in the order of
+   `_boundary_pieces` (left to right in the expression); the others' candidates there are
+   dropped.  Tags follow that owner.  A leaf's oriented normal is its outward normal, flipped
+   once for each subtracted operand above it (`_leaf_sdfs`), which is the result's outward
+   normal where the piece survives.
+
+Without rule 3 every coincident piece is sampled and weighted once per leaf carrying it
+(measured before the rule: the L-shape's perimeter came out 10.01 instead of 8, `C | C` 2x).
+
+All three tests use the same three evaluations, at the candidate and a step `h` to either
+side along its leaf's normal: a leaf j carries the candidate with the same oriented normal as
+its own leaf i when |o_j| <= tol there and o_j(x + h n) - o_j(x - h n) has the sign of
+o_i(x + h n) - o_i(x - h n) with magnitude above h (normals within 60 degrees; coincident
+pieces have equal normals, so the margin only excludes transversal crossings, a set of
+measure zero).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, PRNGKeyArray
+
+from .._numerics import eps
+
+
+class Candidates(NamedTuple):
+    """Proposals on the leaves' boundaries and which of them are on the result's boundary.
+
+    `points` and `normals` are reparameterised (differentiable in the parameters) unless the
+    caller stops their gradients; `normals` are oriented (the result's outward normal where a
+    point is kept); `keep` and `total` carry no gradient.
+    """
+
+    points: Float[Array, "m dim"]
+    normals: Float[Array, "m dim"]
+    keep: Bool[Array, " m"]
+    total: Float[Array, ""]  # measure of the union of the proposing leaves' boundaries
+
+
+def tolerance(geometry) -> Array:
+    """On-boundary tolerance: 256 ulp of the geometry's extent."""
+    bounds = jax.lax.stop_gradient(geometry.bounds)
+    scale = jnp.max(jnp.abs(bounds))
+    return 256 * eps(bounds.dtype) * (1 + scale)
+
+
+def boundary_candidates(
+    geometry,
+    m: int,
+    key: PRNGKeyArray,
+    leaf_mask: tuple[bool, ...] | None = None,
+    predicate: Callable[[Array], Array] | None = None,
+) -> Candidates:
+    """`m` uniform proposals on the boundaries of the leaves (those in `leaf_mask`, default
+    all) of a sharp CSG tree, with the keep test of the module docstring (and `predicate`)."""
+    k_pieces, k_leaf = jax.random.split(key)
+    points, normals, measures = geometry._boundary_pieces(m, k_pieces)
+    leaf_measure = jax.lax.stop_gradient(measures.reshape(-1, m)[:, 0])
+    n_leaves = leaf_measure.shape[0]
+    if leaf_mask is not None:
+        if len(leaf_mask) != n_leaves:
+            raise ValueError(f"leaf_mask has {len(leaf_mask)} entries for {n_leaves} leaves")
+        leaf_measure = jnp.where(jnp.asarray(leaf_mask), leaf_measure, 0.0)
+    leaf = jax.random.categorical(k_leaf, jnp.log(leaf_measure), shape=(m,))
+    pick = leaf * m + jnp.arange(m)
+    points, normals = points[pick], normals[pick]
+
+    x = jax.lax.stop_gradient(points)
+    tol = tolerance(geometry)
+    step = 16 * tol * jax.lax.stop_gradient(normals)
+    sdf = jax.vmap(geometry._sdf)
+    leaves = jax.vmap(geometry._leaf_sdfs)
+    # the tree's SDF and the leaves' share their subexpressions; XLA computes them once
+    d0, d_plus, d_minus = sdf(x), sdf(x + step), sdf(x - step)
+    o0, slope = leaves(x), leaves(x + step) - leaves(x - step)  # (m, k)
+    on_boundary = (jnp.abs(d0) <= tol) & ((d_plus > 0) != (d_minus > 0))
+    own_slope = jnp.take_along_axis(slope, leaf[:, None], axis=1)  # (m, 1)
+    carries = (jnp.abs(o0) <= tol) & (slope * own_slope > 0) & (jnp.abs(slope) > 16 * tol)
+    earlier = jnp.arange(n_leaves)[None, :] < leaf[:, None]
+    keep = on_boundary & ~jnp.any(carries & earlier, axis=1)
+    if predicate is not None:
+        keep = keep & jax.vmap(predicate)(x)
+    orientation = jnp.where(own_slope > 0, 1.0, -1.0).astype(normals.dtype)
+    keep = jax.lax.stop_gradient(keep)
+    return Candidates(points, orientation * normals, keep, jnp.sum(leaf_measure))
