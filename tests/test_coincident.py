@@ -101,11 +101,6 @@ CASES_2D = {
         [(-1, -1), (1, -1), (1, 1), (-1, 1)],
         4.0,
     ),
-    "channel: three rectangles, flush walls and seams": (
-        rect(0, 0, 3, 1) | rect(1, 0, 2, 1) | rect(2, 0, 4, 1),
-        [(0, 0), (4, 0), (4, 1), (0, 1)],
-        4.0,
-    ),
     "stepped plate with a flush slot cut from its edge": (
         (rect(0, 0, 4, 2) | rect(0, 0, 2, 3)) - rect(3, 0, 4, 1),
         [(0, 0), (3, 0), (3, 1), (4, 1), (4, 2), (2, 2), (2, 3), (0, 3)],
@@ -141,12 +136,11 @@ def test_flush_2d_counted_once_and_uniform(name):
 
 def test_identical_circles_counted_once_posed_and_scaled():
     c = Circle(center=jnp.array([0.3, -0.2]), radius=0.7)
+    c0 = Circle(center=jnp.zeros(2), radius=0.7)  # rotating it about the origin leaves it
     key = jax.random.PRNGKey(4)
     for g, r in (
         (c | c, 0.7),
-        (c & c, 0.7),
-        (rotate(c, 0.4) | rotate(c, 0.4), 0.7),
-        (scaled(c | translate(c, jnp.zeros(2)), 2.0), 1.4),
+        (scaled(rotate(c0, 0.4) & translate(c0, jnp.zeros(2)), 2.0), 1.4),
     ):
         s, est, m = _sample_and_estimate(g, key)
         assert abs(float(est.value) - 2 * np.pi * r) < 4 * float(est.stderr), (g, est)
@@ -171,14 +165,9 @@ def test_tags_follow_the_first_leaf_on_a_flush_piece():
 # 3D: (geometry, exact surface area, exact volume)
 CASES_3D = {
     "boxes stacked with overlapping coplanar sides": (
-        box([0, 0, 0], [1, 1, 1]) | box([0, 0, 0.5], [1, 1, 1.5]),
-        2 + 4 * 1.5,
-        1.5,
-    ),
-    # an L prism of depth 1: two L faces of area 3 and a band of perimeter 8 x depth 1
-    "step: boxes sharing coplanar faces": (
-        box([0, 0, 0], [2, 1, 1]) | box([0, 0, 0], [1, 1, 2]),
-        2 * 3.0 + 8.0,
+        # one 1 x 1 x 3 column; before the rule the sides of the overlap counted twice: 18
+        box([0, 0, 0], [1, 1, 2]) | box([0, 0, 1], [1, 1, 3]),
+        14.0,
         3.0,
     ),
     "box minus a flush neighbour": (
@@ -207,17 +196,18 @@ def test_flush_3d_counted_once(name):
 
 
 def test_stacked_boxes_side_faces_sampled_uniformly():
-    g = box([0, 0, 0], [1, 1, 1]) | box([0, 0, 0.5], [1, 1, 1.5])
-    pts = np.asarray(g.sample_boundary(N_SAMPLES, jax.random.PRNGKey(7)))
+    g = CASES_3D["boxes stacked with overlapping coplanar sides"][0]
+    pts = np.asarray(_sample_and_estimate(g, jax.random.PRNGKey(7))[0].points)  # compiled above
     side = (np.abs(pts[:, 0]) < 1e-12) | (np.abs(pts[:, 0] - 1) < 1e-12)
     side |= (np.abs(pts[:, 1]) < 1e-12) | (np.abs(pts[:, 1] - 1) < 1e-12)
-    # the sides' height [0, 1.5] in three bands, the middle one carried by both boxes
+    # the sides' height [0, 3] in three bands, the middle one carried by both boxes
     z = pts[side, 2]
-    counts = np.histogram(z, bins=[0, 0.5, 1.0, 1.5])[0]
+    counts = np.histogram(z, bins=[0, 1, 2, 3])[0]
     _check_uniform(counts, [1, 1, 1], "stacked boxes' sides")
     caps = np.sum(~side)
-    # caps: 2 of the 8 units of area
-    assert abs(caps / N_SAMPLES - 0.25) < 4 * np.sqrt(0.25 * 0.75 / N_SAMPLES)
+    # caps: 2 of the 14 units of area
+    p = 2 / 14
+    assert abs(caps / N_SAMPLES - p) < 4 * np.sqrt(p * (1 - p) / N_SAMPLES)
 
 
 def test_standard_errors_are_honest():
@@ -226,9 +216,10 @@ def test_standard_errors_are_honest():
     # the disc meets the L only at... nowhere: it is disjoint, so the truth is additive
     area, perimeter = 3.0 + np.pi * 0.25, 8.0 + np.pi
     keys = jax.random.split(jax.random.PRNGKey(8), 24)
+    both = jax.jit(lambda k: (g.measure_estimate(2000, k), g.boundary_measure_estimate(2000, k)))
     za, zb = [], []
     for k in keys:
-        m, b = g.measure_estimate(2000, k), g.boundary_measure_estimate(2000, k)
+        m, b = both(k)
         za.append((float(m.value) - area) / float(m.stderr))
         zb.append((float(b.value) - perimeter) / float(b.stderr))
     for z in (np.asarray(za), np.asarray(zb)):

@@ -23,8 +23,11 @@ measure, then a uniform point on it) and kept by three tests:
 Without rule 3 every coincident piece is sampled and weighted once per leaf carrying it
 (measured before the rule: the L-shape's perimeter came out 10.01 instead of 8, `C | C` 2x).
 
-All three tests use the same three evaluations, at the candidate and a step `h` to either
-side along its leaf's normal: a leaf j carries the candidate with the same oriented normal as
+All three tests use the same three evaluations of the leaves' oriented SDFs, at the candidate
+and a step `h` to either side along its leaf's normal; the tree's own SDF is their min/max
+combination (`combine_leaves`, equal to `geometry._sdf` to the last bit), so each candidate
+costs what the tree's SDF at three points cost before the rule.  A leaf j carries the
+candidate with the same oriented normal as
 its own leaf i when |o_j| <= tol there and o_j(x + h n) - o_j(x - h n) has the sign of
 o_i(x + h n) - o_i(x - h n) with magnitude above h (normals within 60 degrees; coincident
 pieces have equal normals, so the margin only excludes transversal crossings, a set of
@@ -40,7 +43,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, PRNGKeyArray
 
-from .._numerics import eps
+from .._numerics import _UNROLL, eps
 
 
 class Candidates(NamedTuple):
@@ -62,6 +65,40 @@ def tolerance(geometry) -> Array:
     bounds = jax.lax.stop_gradient(geometry.bounds)
     scale = jnp.max(jnp.abs(bounds))
     return 256 * eps(bounds.dtype) * (1 + scale)
+
+
+def combine_leaves(geometry, values: Float[Array, "... k"], negated: bool = False) -> Array:
+    """The tree's SDF from its leaves' oriented SDFs (`_leaf_sdfs`), exactly.
+
+    A union is a min and an intersection or difference a max of its operands' SDFs; under an
+    odd number of subtractions the operand's values arrive negated, and by De Morgan the node
+    is then the other extremum (-min(a, b) = max(-a, -b)).  Rigid motions and tags do not
+    change values, and a uniform scaling by s > 0 multiplies every leaf's value by s, which
+    commutes with min and max (rounding is monotone), so the result equals `_sdf`
+    bit for bit.  Static recursion over the tree's structure.
+    """
+    from ..csg import Difference, Intersection, Posed, Scaled, Tagged, Union
+
+    if isinstance(geometry, (Posed, Scaled, Tagged)):
+        return combine_leaves(geometry.shape, values, negated)
+    if isinstance(geometry, (Union, Intersection, Difference)):
+        k = _leaf_count(geometry.a)
+        a = combine_leaves(geometry.a, values[..., :k], negated)
+        b_negated = negated != isinstance(geometry, Difference)
+        b = combine_leaves(geometry.b, values[..., k:], b_negated)
+        take_min = isinstance(geometry, Union) != negated
+        return jnp.minimum(a, b) if take_min else jnp.maximum(a, b)
+    return values[..., 0]  # a leaf: one primitive or one BallUnion
+
+
+def _leaf_count(geometry) -> int:
+    from ..csg import Difference, Intersection, Posed, Scaled, Tagged, Union
+
+    if isinstance(geometry, (Posed, Scaled, Tagged)):
+        return _leaf_count(geometry.shape)
+    if isinstance(geometry, (Union, Intersection, Difference)):
+        return _leaf_count(geometry.a) + _leaf_count(geometry.b)
+    return 1
 
 
 def boundary_candidates(
@@ -88,18 +125,27 @@ def boundary_candidates(
     x = jax.lax.stop_gradient(points)
     tol = tolerance(geometry)
     step = 16 * tol * jax.lax.stop_gradient(normals)
-    sdf = jax.vmap(geometry._sdf)
     leaves = jax.vmap(geometry._leaf_sdfs)
-    # the tree's SDF and the leaves' share their subexpressions; XLA computes them once
-    d0, d_plus, d_minus = sdf(x), sdf(x + step), sdf(x - step)
-    o0, slope = leaves(x), leaves(x + step) - leaves(x - step)  # (m, k)
+    o0, o_plus, o_minus = leaves(x), leaves(x + step), leaves(x - step)  # (m, k) each
+    d0, d_plus, d_minus = (combine_leaves(geometry, o) for o in (o0, o_plus, o_minus))
+    slope = o_plus - o_minus
     on_boundary = (jnp.abs(d0) <= tol) & ((d_plus > 0) != (d_minus > 0))
-    own_slope = jnp.take_along_axis(slope, leaf[:, None], axis=1)  # (m, 1)
-    carries = (jnp.abs(o0) <= tol) & (slope * own_slope > 0) & (jnp.abs(slope) > 16 * tol)
-    earlier = jnp.arange(n_leaves)[None, :] < leaf[:, None]
-    keep = on_boundary & ~jnp.any(carries & earlier, axis=1)
+    if n_leaves <= _UNROLL:
+        # columns one by one: XLA on CPU reduces a short minor axis slowly (see `vsum`)
+        cols = [slope[:, j] for j in range(n_leaves)]
+        own_slope = sum(jnp.where(leaf == j, cols[j], 0.0) for j in range(n_leaves))
+        taken = jnp.zeros(m, bool)
+        for j in range(n_leaves - 1):
+            carries = (jnp.abs(o0[:, j]) <= tol) & (cols[j] * own_slope > 0)
+            taken = taken | (carries & (jnp.abs(cols[j]) > 16 * tol) & (j < leaf))
+    else:
+        own_slope = jnp.take_along_axis(slope, leaf[:, None], axis=1)[:, 0]
+        carries = (jnp.abs(o0) <= tol) & (slope * own_slope[:, None] > 0)
+        carries = carries & (jnp.abs(slope) > 16 * tol)
+        taken = jnp.any(carries & (jnp.arange(n_leaves)[None, :] < leaf[:, None]), axis=1)
+    keep = on_boundary & ~taken
     if predicate is not None:
         keep = keep & jax.vmap(predicate)(x)
-    orientation = jnp.where(own_slope > 0, 1.0, -1.0).astype(normals.dtype)
+    orientation = jnp.where(own_slope > 0, 1.0, -1.0).astype(normals.dtype)[:, None]
     keep = jax.lax.stop_gradient(keep)
     return Candidates(points, orientation * normals, keep, jnp.sum(leaf_measure))

@@ -92,24 +92,24 @@ def csg_boundary_quadrature(
     are kept when they lie on the whole tree's boundary, on a piece not shared from the
     opposite side and owned by their leaf (each coincident piece counted once, by its first
     leaf; see `opifex.geometry.sampling._pieces`), until `n` are kept.  Normals are the
-    owning leaf's oriented normals, the result's outward normals (so a hole's normals point
-    into the hole).  Weights are equal and sum to the Monte-Carlo estimate
-    (total leaf measure) x (kept fraction).
+    tree's outward normals (so a hole's normals point into the hole).  Weights are equal and
+    sum to the Monte-Carlo estimate (total leaf measure) x (kept fraction).
     """
     from .._base import BoundarySample
 
     m = max(n, MIN_PROPOSALS)
-    d = geometry.dim
     dtype = geometry.bounds.dtype
 
     def propose(k):
         c = jax.lax.stop_gradient(boundary_candidates(geometry, m, k, leaf_mask, predicate))
-        both = jnp.concatenate([c.points, c.normals], axis=1)
-        return both, c.keep, c.keep * (c.total / m)
+        return c.points, c.keep, c.keep * (c.total / m)
 
-    both, measure = rejection_fill(key, n, m, 2 * d, dtype, propose, what)
-    both = jax.lax.stop_gradient(both)
-    return BoundarySample(both[:, :d], both[:, d:], jnp.full((n,), measure / n))
+    points, measure = rejection_fill(key, n, m, geometry.dim, dtype, propose, what)
+    points = jax.lax.stop_gradient(points)
+    # the tree's normals with live parameters (the owning leaf's oriented normal wherever the
+    # boundary is smooth; at corners the average of the one-sided ones)
+    normals = jax.vmap(geometry._normal)(points)
+    return BoundarySample(points, normals, jnp.full((n,), measure / n))
 
 
 def bounding_box_interior(geometry, n: int, key: PRNGKeyArray) -> Float[Array, "n dim"]:
