@@ -6,7 +6,10 @@ Geometry: disk r = 1 minus disk r = 0.5 minus the slot [-0.1, 0.1] x [-0.75, 0.7
 edge length h: wall time (first call, which includes compilation, and the best of repeated
 calls; for opifex their difference is reported as compile time), node and triangle counts,
 minimum / mean of the minimum angle and the radius ratio, the relative area error against
-the exact area, and the number of triangles whose centroid lies outside the domain.
+the exact area, the number of triangles whose centroid lies outside the domain, and the
+boundary conformity: the longest boundary edge over h and the chord error, the largest
+|SDF| at a boundary edge's midpoint (exact for the circles: the chord's sag, about
+l^2 / (8 R) for an edge of length l on a circle of radius R).
 
 Run: python benchmarks/bench_mesh.py [--h 0.2 0.1 0.05 0.025]
 """
@@ -42,17 +45,27 @@ def exact_area() -> float:
     return math.pi * 0.75 - 2 * piece
 
 
-def _stats(geom, points: np.ndarray, tris: np.ndarray) -> dict:
+def _stats(geom, points: np.ndarray, tris: np.ndarray, h: float) -> dict:
     q = summarize_quality(triangle_quality(points, tris))
     tri_pts = points[tris]
     u, v = tri_pts[:, 1] - tri_pts[:, 0], tri_pts[:, 2] - tri_pts[:, 0]
     area = 0.5 * np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]).sum()
     outside = int(np.sum(np.asarray(geom.distance(tri_pts.mean(axis=1))) > 0))
+    # boundary edges: those in exactly one triangle (unused nodes of a peer never appear)
+    t = np.asarray(tris, np.int64)
+    all_edges = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    edges, counts = np.unique(all_edges, axis=0, return_counts=True)
+    ends = points[edges[counts == 1]]
+    length = np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1)
+    chord = np.abs(np.asarray(geom.distance(jnp.asarray(ends.mean(axis=1)))))
     return {
         **q,
         "n_nodes": int(points.shape[0]),
         "area_rel_error": float(area / exact_area() - 1.0),
         "centroids_outside": outside,
+        "boundary_edge_max_h": float(length.max() / h),
+        "boundary_edge_min_h": float(length.min() / h),
+        "chord_error": float(chord.max()),
     }
 
 
@@ -111,18 +124,18 @@ def bench(hs: list[float]) -> list[dict]:
         row = {"h": h, "opifex_s": warm, "opifex_compile_s": max(first - warm, 0.0)}
         row["opifex_steps"], row["opifex_converged"] = stats.steps, stats.converged
         pts, tris = np.asarray(mesh.points), np.asarray(mesh.triangles)
-        row["opifex"] = _stats(geom, pts, tris)
+        row["opifex"] = _stats(geom, pts, tris, h)
         t0 = time.perf_counter()
         npts, ntris = naive_mesh(geom, h, mesh.n_points)
         row["naive_first_call_s"] = time.perf_counter() - t0
         n = mesh.n_points
         row["naive_s"] = time_calls(lambda h=h, n=n: naive_mesh(geom, h, n), 3)["best_s"]
-        row["naive"] = _stats(geom, npts, ntris)
+        row["naive"] = _stats(geom, npts, ntris, h)
         if has_gmsh:
             t0 = time.perf_counter()
             gpts, gtris = gmsh_mesh(h)
             row["gmsh_s"] = time.perf_counter() - t0
-            row["gmsh"] = _stats(geom, gpts, gtris)
+            row["gmsh"] = _stats(geom, gpts, gtris, h)
         rows.append(row)
         print(_line(row), flush=True)
     return rows
@@ -130,11 +143,12 @@ def bench(hs: list[float]) -> list[dict]:
 
 def _q(d: dict | None) -> str:
     if d is None:
-        return "- | - | - | -"
+        return "- | - | - | - | -"
     return (
         f"{d['n_triangles']} | {d['min_angle_min']:.1f} / {d['min_angle_mean']:.1f} | "
         f"{d['radius_ratio_min']:.3f} / {d['radius_ratio_mean']:.3f} | "
-        f"{100 * d['area_rel_error']:+.2f} % ({d['centroids_outside']})"
+        f"{100 * d['area_rel_error']:+.2f} % ({d['centroids_outside']}) | "
+        f"{d['boundary_edge_max_h']:.2f} / {d['chord_error']:.1e}"
     )
 
 
@@ -150,10 +164,12 @@ def _line(r: dict) -> str:
 
 HEADER = (
     "| h | opifex s | opifex compile s | opifex triangles | opifex min angle min / mean | "
-    "opifex radius ratio min / mean | opifex area error (centroids outside) | naive s | "
+    "opifex radius ratio min / mean | opifex area error (centroids outside) | "
+    "opifex boundary edge max / h, chord error | naive s | "
     "naive triangles | naive min angle | naive radius ratio | naive area error (outside) | "
+    "naive boundary edge, chord | "
     "gmsh s | gmsh triangles | gmsh min angle | gmsh radius ratio | gmsh area error | "
-    "opifex / gmsh time |\n" + "|---" * 18 + "|"
+    "gmsh boundary edge, chord | opifex / gmsh time |\n" + "|---" * 21 + "|"
 )
 
 
@@ -172,8 +188,9 @@ def main() -> None:
         "## Triangle meshing (guide's slotted annulus)",
         "",
         "Angles in degrees; radius ratio 2 r_in / r_circ (1 = equilateral); area error vs the "
-        "exact area, with the number of triangles whose centroid lies outside the domain.  "
-        "gmsh columns are '-' when gmsh is not installed.",
+        "exact area, with the number of triangles whose centroid lies outside the domain; "
+        "longest boundary edge over h and chord error (largest |SDF| at a boundary edge's "
+        "midpoint).  gmsh columns are '-' when gmsh is not installed.",
         "",
         HEADER,
         *[_line(r) for r in rows],

@@ -337,6 +337,16 @@ def test_slotted_annulus_mesh():
     p = np.asarray(mesh.points)
     for sx, sy, y in itertools.product((-1, 1), (-1, 1), (0.75, y_arc)):
         assert np.min(np.linalg.norm(p - np.array([0.1 * sx, y * sy]), axis=1)) < 1e-6
+    # boundary edges within 0.8-1.15 h on both loops (up to 1.22 h before the boundary was
+    # seeded, 1.82 h at h = 0.11); on the circles the chords sag less than a 1.3 h one
+    ends = p[np.asarray(mesh.boundary_edges)]
+    length = np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1)
+    assert length.max() <= 0.115 and length.min() >= 0.08
+    radius = np.linalg.norm(ends, axis=-1)
+    for r in (0.5, 1.0):
+        arc = np.all(np.abs(radius - r) < 1e-9, axis=1)
+        sag = np.abs(np.asarray(geom.distance(ends[arc].mean(axis=1))))
+        assert arc.sum() > 20 and sag.max() <= _chord_sag(0.13, r)
 
 
 def test_plate_with_two_holes_converges_at_h_0_1():
@@ -363,6 +373,140 @@ def test_plate_with_two_holes_converges_at_h_0_1():
     segments = np.sum(0.5 * r * r * (t - np.sin(t)))
     assert on_hole.sum() > 50
     np.testing.assert_allclose(float(mesh.area()), 8.0 - 2 * math.pi * r * r + segments, atol=1e-12)
+
+
+def _boundary_components(mesh: TriangleMesh) -> list[np.ndarray]:
+    """The boundary edges `(k, 2)` of each connected boundary loop (scipy's components of
+    the boundary-edge graph: an independent route to the loops the mesher seeds)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    be = np.asarray(mesh.boundary_edges)
+    n = mesh.n_points
+    graph = coo_matrix((np.ones(len(be)), (be[:, 0], be[:, 1])), shape=(n, n))
+    labels = connected_components(graph, directed=False)[1][be[:, 0]]
+    return [be[labels == k] for k in np.unique(labels)]
+
+
+def _chord_sag(length, radius):
+    """Largest distance between a chord of `length` and its arc on a circle of `radius`."""
+    return radius - np.sqrt(radius**2 - (length / 2) ** 2)
+
+
+PLATE_CORNERS = np.array([[-2.0, -1.0], [2.0, -1.0], [2.0, 1.0], [-2.0, 1.0]])
+
+
+def plate_with_holes(radii=(0.5, 0.5)):
+    """The example's plate, 4 x 2 minus discs centred at (-1, 0) and (1, 0)."""
+    plate = Rectangle(center=ORIGIN, width=4.0, height=2.0)
+    for x, r in zip((-1.0, 1.0), radii, strict=True):
+        plate = plate - Circle(center=jnp.array([x, 0.0]), radius=r)
+    return plate
+
+
+@pytest.fixture(scope="module")
+def coarse_plate_mesh():
+    # h = 0.17 on holes of r = 0.5 (about 3 h): plain DistMesh put 17 nodes on each hole
+    # here, with boundary edges up to 1.66 h and chords sagging 2.0e-2 (2.8x h^2 / (8 r))
+    mesh, stats = triangulate(
+        plate_with_holes(),
+        0.17,
+        fixed_points=PLATE_CORNERS,
+        detect_corners=False,
+        return_stats=True,
+    )
+    return mesh, stats
+
+
+def test_boundary_edges_conform_next_to_small_holes(coarse_plate_mesh):
+    # seeded by arc length, each hole starts with ceil(2 pi r / h) = 19 edges of 0.97 h (a
+    # closed curve rounds up, like gmsh) and the rectangle's sides with 4 / h and 2 / h
+    # rounded (24 and 12); the nodes slide but keep every boundary edge within 0.8-1.3 h
+    mesh, stats = coarse_plate_mesh
+    h, r, geom = 0.17, 0.5, plate_with_holes()
+    centres = np.array([[-1.0, 0.0], [1.0, 0.0]])
+    assert stats.converged
+    _check_valid_triangulation(mesh, holes=2)
+    q = mesh.quality_summary()
+    assert q["min_angle_min"] > 35.0 and q["radius_ratio_min"] > 0.7
+    p = np.asarray(mesh.points)
+    loops = _boundary_components(mesh)
+    assert len(loops) == 3
+    holes_seen = set()
+    for edges in loops:
+        a, b = p[edges[:, 0]], p[edges[:, 1]]
+        length = np.linalg.norm(b - a, axis=1)
+        assert length.max() <= 1.3 * h and length.min() >= 0.8 * h
+        mid = 0.5 * (a + b)
+        gap = np.abs(np.linalg.norm(a[:, None, :] - centres[None], axis=-1) - r)
+        hole = np.flatnonzero((gap < 1e-9).all(axis=0))
+        if hole.size == 0:  # the rectangle: chords on straight sides
+            assert np.max(np.abs(np.asarray(geom.distance(mid)))) < 1e-12
+            assert len(edges) == 2 * (24 + 12)  # the seeded count: no node pushed in
+            continue
+        holes_seen.add(int(hole[0]))
+        # both ends on the circle (projected), so the midpoint's SDF is the chord's sag:
+        # within the exact sag of a 1.3 h chord, h^2 / (8 r) to leading order
+        sdf = np.abs(np.asarray(geom.distance(mid)))
+        np.testing.assert_allclose(sdf, _chord_sag(length, r), rtol=1e-9, atol=1e-15)
+        assert sdf.max() <= _chord_sag(1.3 * h, r)
+        assert len(edges) == math.ceil(2 * math.pi * r / h)  # closed loop, integer count
+    assert holes_seen == {0, 1}
+
+
+def test_relaxation_compiles_once_per_structure(coarse_plate_mesh):
+    # nodes are padded to a power of two, so a plate of the same structure (other radii)
+    # at another h runs the same compiled relaxation: 309 and 380 nodes both run as 512
+    from opifex.geometry.mesh._distmesh import _relax
+
+    compiled = _relax._cache_size()
+    mesh = triangulate(
+        plate_with_holes((0.3, 0.45)), 0.16, fixed_points=PLATE_CORNERS, detect_corners=False
+    )
+    assert 256 < mesh.n_points <= 512 and 256 < coarse_plate_mesh[0].n_points <= 512
+    assert _relax._cache_size() == compiled
+
+
+def _gmsh_plate(h: float, r: float):
+    """gmsh's mesh (OpenCASCADE cut, sizes pinned to h) of the plate minus two discs."""
+    import gmsh
+
+    gmsh.initialize()
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("plate")
+        occ = gmsh.model.occ
+        plate = occ.addRectangle(-2.0, -1.0, 0.0, 4.0, 2.0)
+        occ.cut([(2, plate)], [(2, occ.addDisk(x, 0.0, 0.0, r, r)) for x in (-1.0, 1.0)])
+        occ.synchronize()
+        gmsh.option.setNumber("Mesh.MeshSizeMin", h)
+        gmsh.option.setNumber("Mesh.MeshSizeMax", h)
+        gmsh.model.mesh.generate(2)
+        tags, coords, _ = gmsh.model.mesh.getNodes()
+        index = np.full(int(tags.max()) + 1, -1)
+        index[tags.astype(np.int64)] = np.arange(tags.size)
+        _, nodes = gmsh.model.mesh.getElementsByType(2)  # 3-node triangles
+        return coords.reshape(-1, 3)[:, :2], index[nodes.astype(np.int64)].reshape(-1, 3)
+    finally:
+        gmsh.finalize()
+
+
+def test_hole_chord_error_against_gmsh(coarse_plate_mesh):
+    # optional reference: gmsh meshes the hole curves first, so its chord error is the one
+    # an h mesh should have; ours was 3.0x gmsh's on this plate before the boundary was
+    # seeded, 1.17x after (the seeded nodes slide a little)
+    pytest.importorskip("gmsh", exc_type=ImportError)
+    h, r, geom = 0.17, 0.5, plate_with_holes()
+
+    def worst_sag(points, triangles):
+        m = TriangleMesh(np.asarray(points, np.float64), np.asarray(triangles))
+        p, be = np.asarray(m.points), np.asarray(m.boundary_edges)
+        return float(np.max(np.abs(np.asarray(geom.distance(p[be].mean(axis=1))))))
+
+    mesh = coarse_plate_mesh[0]
+    ours, theirs = worst_sag(mesh.points, mesh.triangles), worst_sag(*_gmsh_plate(h, r))
+    assert theirs > 0.5 * _chord_sag(h, r)  # gmsh's own edges are about h
+    assert ours <= 1.3 * theirs and ours <= _chord_sag(1.3 * h, r)
 
 
 def test_find_corners():

@@ -6,10 +6,20 @@ apart until every bar reaches its target length, nodes that leave the region pro
 along the SDF gradient, and a Delaunay retriangulation whenever a node has moved more than a
 fraction of the mesh size.
 
+One departure, on by default (`conform_boundary`): before the relaxation every boundary
+component is seeded with nodes spaced evenly by arc length, about h apart, with an integer
+number of segments between consecutive corners (`_boundary.py`: the component's curve by
+marching squares on the SDF, the 1D step of gmsh), and these nodes are projected onto the
+boundary at every step, so they only slide along it.  Plain DistMesh leaves the boundary
+node count to the force balance: on holes a few h across it gave boundary edges up to 1.66 h
+(plate with two holes, h = 0.17) and 1.82 h (slotted annulus, h = 0.11), with chords that
+sag up to 2.8x as far from the circle as h^2 / (8 R) (2.1x gmsh's).
+
 The split: the force iterations between retriangulations run in one jitted `while_loop`
-(bars padded to the static capacity 3n, forces accumulated with `segment_sum`), and the
-Delaunay retriangulation (scipy) runs on the host.  The node count is fixed after the
-initial lattice, so the loop compiles once per mesh size.
+(nodes padded to a power of two, bars to the static capacity 3 times that, forces
+accumulated with `segment_sum`), and the Delaunay retriangulation (scipy) runs on the host.
+The node count is fixed after the initial lattice and rounded up to its bucket, so the loop
+compiles once per structure and bucket, not once per node count.
 """
 
 from __future__ import annotations
@@ -22,13 +32,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
-from scipy.spatial import Delaunay
+from scipy.spatial import Delaunay, cKDTree
 
 from .._base import AbstractGeometry
 from .._numerics import safe_div, safe_norm
 from .._validation import check_int
+from ._boundary import GRID, boundary_grid, seed_boundary
 from ._corners import find_corners, project_to_boundary, sdf_and_gradient
-from ._padding import padded_apply, padded_distance
+from ._padding import bucket, padded_apply, padded_distance
 from ._triangle_mesh import TriangleMesh, unique_edges
 
 # Constants of Persson & Strang (2004), sec. 3: Fscale pushes bars 20 % longer than the
@@ -47,6 +58,17 @@ FSCALE, DELTAT, TTOL, DPTOL, GEPS = 1.2, 0.2, 0.1, 1e-3, 1e-3
 # forward Euler is unstable past about 0.35); momentum speeds the slow modes by 1 / (1 - 0.5)
 # and leaves the stiff ones stable (heavy ball needs DELTAT * lambda_max < 2 (1 + MOMENTUM)).
 MOMENTUM = 0.5
+# With seeded boundary nodes (`conform_boundary`), lattice nodes within BAND h of the
+# boundary are dropped: the lattice's rows are h sqrt(3) / 2 apart, so the first kept row
+# starts between 0.5 h and 1.4 h inside, where the relaxation settles it at about 0.87 h
+BAND = 0.5
+# Bars between two boundary nodes (seeded or fixed) are BOUNDARY_STIFFNESS times stiffer
+# than the others.  Why: a sliding node is also pushed along the boundary by its interior
+# bars, and with equal stiffness that unevened the seeded spacing to 0.80-1.20 h on the
+# plate's holes; at 2 it stays within 0.9-1.1 h.  Stiffer chains are unstable under the
+# heavy-ball step (at 4 the plate oscillated and hit the step cap at every h tried: the
+# chain's tangential modes are the stiff ones, DELTAT * lambda past 2 (1 + MOMENTUM)).
+BOUNDARY_STIFFNESS = 2.0
 
 
 class _Relaxed(NamedTuple):
@@ -62,8 +84,9 @@ def _relax(
     points: Array,
     velocity: Array,
     bars: Array,
-    bar_mask: Array,
+    stiffness: Array,
     fixed: Array,
+    sliding: Array,
     h: Array,
     max_steps: Array,
     size_function: Callable | None,
@@ -71,10 +94,12 @@ def _relax(
     """Force iterations on a fixed connectivity until a node drifts by TTOL * h from where it
     was at the last triangulation, the motion stops (DPTOL * h), or `max_steps` is reached.
     `velocity` is the last step's displacement (the heavy-ball memory), carried across
-    retriangulations because the nodes' positions are continuous through them."""
+    retriangulations because the nodes' positions are continuous through them.  `stiffness`
+    weighs each bar's force (0: a padding bar); `fixed` nodes (corners, padding) never move;
+    `sliding` nodes are projected onto the boundary after every step."""
     n = points.shape[0]
     i, j = bars[:, 0], bars[:, 1]
-    w = bar_mask.astype(points.dtype)
+    w = (stiffness > 0).astype(points.dtype)
     start = points
 
     def step(p, v):
@@ -87,22 +112,28 @@ def _relax(
         # target lengths scaled so the bars' total squared length matches the truss's
         # (Persson & Strang 2004, eq. (2.4)), times FSCALE for compression
         scale = jnp.sqrt(jnp.sum(w * length**2) / jnp.sum(w * target**2))
-        force = w * jnp.maximum(FSCALE * scale * target - length, 0.0)  # repulsive only
+        force = stiffness * jnp.maximum(FSCALE * scale * target - length, 0.0)  # repulsive only
         fvec = safe_div(force, length)[:, None] * vec
         total = jax.ops.segment_sum(fvec, i, n) - jax.ops.segment_sum(fvec, j, n)
         total = jnp.where(fixed[:, None], 0.0, total)
         moved = p + DELTAT * total + MOMENTUM * v
         d, g = sdf_and_gradient(geometry, moved)
-        out = d > 0
+        # nodes outside are projected back (Persson & Strang); seeded boundary nodes are
+        # projected from either side, so they stay on the boundary and only slide along it
+        # (fixed and padding nodes are never moved, even if they sit outside)
+        project = ((d > 0) | sliding) & ~fixed
         back = moved - safe_div(d, jnp.sum(g * g, -1))[:, None] * g
-        moved = jnp.where(out[:, None], back, moved)
+        moved = jnp.where(project[:, None], back, moved)
+        # convergence is judged on the force step, not the momentum: Persson & Strang's test
+        # that every interior bar force is small (DPTOL h).  Free nodes on the boundary keep
+        # being pushed outward and projected back by design, so they are left out; sliding
+        # nodes count with the tangential part of their step, the part that moves them
+        slide = safe_norm(moved - p - MOMENTUM * v)
+        motion = jnp.where(d < -GEPS * h, DELTAT * safe_norm(total), 0.0)
+        motion = jnp.where(sliding & ~fixed, slide, motion)
         # the displacement after projection is the memory: a node pushed out and projected
         # back keeps only its tangential motion; fixed nodes keep none
         v = jnp.where(fixed[:, None], 0.0, moved - p)
-        # convergence is judged on interior nodes only (boundary nodes keep being pushed
-        # outward and projected back, by design), and on the force step, not the momentum:
-        # Persson & Strang's test that every interior bar force is small (DPTOL h)
-        motion = jnp.where(d < -GEPS * h, DELTAT * safe_norm(total), 0.0)
         return moved, v, jnp.max(motion) / h
 
     def cond(state):
@@ -156,6 +187,7 @@ def triangulate(
     max_iterations: int = 500,
     seed: int = 0,
     return_stats: bool = False,
+    conform_boundary: bool = True,
 ) -> TriangleMesh | tuple[TriangleMesh, MeshStats]:
     """Boundary-conforming triangle mesh of a 2D geometry with edge length about `h`.
 
@@ -170,6 +202,12 @@ def triangulate(
         max_iterations: cap on the number of force steps.
         seed: for the thinning with a size function.
         return_stats: also return `MeshStats`.
+        conform_boundary: seed every boundary component with nodes evenly spaced by arc
+            length (about `h`, or `h * f`) that slide along it during the relaxation,
+            instead of leaving the boundary to the nodes the force balance pushes there
+            (Persson & Strang's original).  Boundary edges then stay at most 1.3 h long
+            (0.9-1.2 h on smooth pieces; an arc of 1.3-1.5 h between two corners is
+            split in two).
 
     Returns:
         A `TriangleMesh` (and `MeshStats` if asked).  Unused nodes are dropped; nodes on
@@ -197,46 +235,78 @@ def triangulate(
                 keep.append(k)
         fixed = fixed[keep]
 
+    # one padded SDF call for the lattice, the fixed points and the marching-squares grid
+    # (each distinct padded size is one more compilation of the distance)
     p = _lattice(geometry, h, dtype)
-    p = p[padded_distance(geometry, p) < GEPS * h]
+    grid = boundary_grid(geometry, GRID * h)[0] if conform_boundary else np.zeros((0, 2), dtype)
+    d_all = padded_distance(geometry, np.concatenate([p, fixed, grid]))
+    d, d_fixed = d_all[: p.shape[0]], d_all[p.shape[0] : p.shape[0] + fixed.shape[0]]
+    d_grid = d_all[p.shape[0] + fixed.shape[0] :]
+    p, d = p[d < GEPS * h], d[d < GEPS * h]
+    f = np.ones(p.shape[0])
     if size_function is not None:
         f = np.asarray(size_function(jnp.asarray(p)), np.float64)
         if f.shape != (p.shape[0],) or not np.all(f > 0):
             raise ValueError("size_function must return positive values of shape (k,)")
         r0 = 1.0 / f**2
-        p = p[np.random.default_rng(seed).random(p.shape[0]) < r0 / r0.max()]
-    if fixed.shape[0]:
+        keep = np.random.default_rng(seed).random(p.shape[0]) < r0 / r0.max()
+        p, d, f = p[keep], d[keep], f[keep]
+    boundary = np.zeros((0, 2), dtype)
+    if conform_boundary:
+        boundary = seed_boundary(geometry, h, fixed, size_function, d_grid)
+        # the seeded nodes own the boundary: lattice nodes nearer than BAND h f to it (and
+        # so, the SDF being 1-Lipschitz, to every seeded node) would only crowd them
+        p = p[d < -BAND * h * f]
+    if fixed.shape[0] or boundary.shape[0]:
         # lattice nodes closer than h / 2 to a fixed node would only be pushed away
-        dist = np.linalg.norm(p[:, None, :] - fixed[None, :, :], axis=-1).min(axis=1)
-        p = np.concatenate([fixed, p[dist > 0.5 * h]])
+        anchors = np.concatenate([fixed, boundary])
+        dist, _ = cKDTree(anchors).query(p) if p.shape[0] else (np.zeros(0), None)
+        p = np.concatenate([fixed, boundary, p[dist > 0.5 * h]])
     if p.shape[0] < 3:
         raise ValueError(f"h = {h} is too coarse for this geometry: {p.shape[0]} nodes")
-    n = p.shape[0]
-    is_fixed = jnp.asarray(np.arange(n) < fixed.shape[0])
-    capacity = 3 * n  # a planar triangulation of n nodes has at most 3n - 3 edges
+    n, n_fixed, n_seeded = p.shape[0], fixed.shape[0], boundary.shape[0]
+    # nodes padded to a power of two (fixed, no bars) so that meshes of similar size share
+    # one compiled relaxation (_padding.py): the node count no longer decides the program
+    cap_n = bucket(n)
+    is_fixed = np.arange(cap_n) < n_fixed
+    is_fixed[n:] = True
+    sliding = (np.arange(cap_n) >= n_fixed) & (np.arange(cap_n) < n_fixed + n_seeded)
+    # nodes whose bars along the boundary are stiffened: the seeded ones and the fixed
+    # ones on the boundary (a user's fixed point may be interior)
+    on_boundary = np.zeros(n, bool)
+    on_boundary[n_fixed : n_fixed + n_seeded] = True
+    if n_fixed and n_seeded:
+        on_boundary[:n_fixed] = np.abs(d_fixed) < GEPS * h
+    capacity = 3 * cap_n  # a planar triangulation of n nodes has at most 3n - 3 edges
     h_arr = jnp.asarray(h, dtype)
+    fixed_j, sliding_j = jnp.asarray(is_fixed), jnp.asarray(sliding)
 
     steps, retri, converged = 0, 0, False
-    velocity = jnp.zeros_like(jnp.asarray(p))
+    padded = np.concatenate([p, np.broadcast_to(p[:1], (cap_n - n, 2))])
+    velocity = jnp.zeros_like(jnp.asarray(padded))
     while steps < max_iterations and not converged:
         tri = _triangulate(geometry, p, h)
         retri += 1
         edges = unique_edges(tri)[0]
         bars = np.zeros((capacity, 2), np.int32)
         bars[: edges.shape[0]] = edges
-        mask = np.arange(capacity) < edges.shape[0]
+        along = on_boundary[edges[:, 0]] & on_boundary[edges[:, 1]]
+        stiffness = np.zeros(capacity, dtype)
+        stiffness[: edges.shape[0]] = np.where(along, BOUNDARY_STIFFNESS, 1.0)
+        padded[:n] = p
         out = _relax(
             geometry,
-            jnp.asarray(p),
+            jnp.asarray(padded),
             velocity,
             jnp.asarray(bars),
-            jnp.asarray(mask),
-            is_fixed,
+            jnp.asarray(stiffness),
+            fixed_j,
+            sliding_j,
             h_arr,
             max_steps=jnp.asarray(max_iterations - steps),
             size_function=size_function,
         )
-        p, velocity = np.asarray(out.points), out.velocity
+        p, velocity = np.asarray(out.points)[:n], out.velocity
         steps += int(out.steps)
         converged = bool(out.converged)
 
@@ -245,12 +315,13 @@ def triangulate(
     remap = np.full(n, -1, np.int64)
     remap[used] = np.arange(used.size)
     mesh = TriangleMesh(p[used], remap[tri])
-    fixed_used = np.asarray(is_fixed)[used]
-    on_boundary = np.asarray(mesh.boundary_nodes) & ~fixed_used
-    if on_boundary.any():
+    project = np.asarray(mesh.boundary_nodes) & ~is_fixed[:n][used]
+    if project.any():
         pts = np.asarray(mesh.points).copy()
-        pts[on_boundary] = padded_apply(
-            lambda x: project_to_boundary(geometry, x, 6), pts[on_boundary]
+        # padded like the seeding's projection, so the two share one compiled program
+        size = bucket(max(int(project.sum()), 2 * n_seeded))
+        pts[project] = padded_apply(
+            lambda x: project_to_boundary(geometry, x, 6), pts[project], size=size
         )
         mesh = TriangleMesh(pts, np.asarray(mesh.triangles))
     stats = MeshStats(steps=steps, retriangulations=retri, converged=converged)

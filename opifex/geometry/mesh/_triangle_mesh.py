@@ -18,8 +18,12 @@ def unique_edges(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     triangles share each."""
     t = np.asarray(triangles, np.int64)
     all_edges = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
-    edges, counts = np.unique(all_edges, axis=0, return_counts=True)
-    return edges, counts
+    # one int64 key per edge, low * n + high, sorts like the (low, high) rows: np.unique on
+    # the keys is about 10x faster than np.unique(axis=0), which sorts structured row views
+    # (it was a third of `triangulate`'s time, called once per retriangulation)
+    n = int(t.max()) + 1 if t.size else 1
+    keys, counts = np.unique(all_edges[:, 0] * n + all_edges[:, 1], return_counts=True)
+    return np.stack([keys // n, keys % n], axis=1), counts
 
 
 class TriangleMesh(eqx.Module):
@@ -55,8 +59,12 @@ class TriangleMesh(eqx.Module):
         cw = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0] < 0
         t[cw] = t[cw][:, [0, 2, 1]]
         directed = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+        undirected = np.sort(directed, axis=1)
+        # int64 keys instead of np.unique(axis=0): same grouping, about 10x faster
         _, inverse, counts = np.unique(
-            np.sort(directed, axis=1), axis=0, return_inverse=True, return_counts=True
+            undirected[:, 0] * max(p.shape[0], 1) + undirected[:, 1],
+            return_inverse=True,
+            return_counts=True,
         )
         boundary = directed[counts[inverse.ravel()] == 1]
         nodes = np.zeros(p.shape[0], bool)
