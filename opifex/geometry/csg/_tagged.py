@@ -118,7 +118,15 @@ def boundary_tags(geometry: AbstractGeometry) -> tuple[str, ...]:
 @functools.partial(jax.jit, static_argnums=(1, 2, 3))
 def _part_quadrature(geometry, mask, predicate, n, key):
     return csg_boundary_quadrature(
-        geometry, n, key, leaf_mask=mask, predicate=predicate, what="points on the boundary part"
+        geometry,
+        n,
+        key,
+        leaf_mask=mask,
+        predicate=predicate,
+        what=(
+            "points on the boundary part (a part can be empty: a boundary piece several "
+            "leaves carry takes the tag of the first of them)"
+        ),
     )
 
 
