@@ -155,17 +155,22 @@ class AbstractGeometry(eqx.Module):
     def measure(self) -> Float[Array, ""]:
         """Exact area (2D) or volume (3D); differentiable in the parameters.
 
-        Primitives and rigid motions, scalings and tags of them have it in closed form.  A CSG
-        result raises `ValueError`: its measure has no closed form here, and a Monte-Carlo
-        number returned as if exact would be a plausible wrong answer; use
-        `measure_estimate(n_points, key)`, which returns the value with its standard error.
+        Primitives and rigid motions, scalings and tags of them have it in closed form.  So do
+        2D sharp CSG trees whose leaves are all `Rectangle`, `Polygon` or `Circle` (under any
+        `Posed`, `Scaled`, `Tagged`): Green's theorem, area = (1/2) closed integral of
+        (x dy - y dx), integrated exactly over the leaves' boundary pieces cut where other
+        leaves meet them and kept by the coincident-piece rule (`csg._planar_measure`); its
+        gradient is the exact shape derivative.  Any other CSG result raises `ValueError`:
+        its measure has no closed form here, and a Monte-Carlo number returned as if exact
+        would be a plausible wrong answer; use `measure_estimate(n_points, key)`, which
+        returns the value with its standard error.
         """
 
     @property
     @abc.abstractmethod
     def boundary_measure(self) -> Float[Array, ""]:
-        """Exact perimeter (2D) or surface area (3D), as `measure` (CSG results raise and
-        point to `boundary_measure_estimate`)."""
+        """Exact perimeter (2D) or surface area (3D), where `measure` is exact (other CSG
+        results raise and point to `boundary_measure_estimate`)."""
 
     @abc.abstractmethod
     def _measure_estimate(self, n: int, key: PRNGKeyArray) -> MeasureEstimate:

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
-from .._base import AbstractGeometry, no_closed_form
+from .._base import AbstractGeometry, MeasureEstimate, no_closed_form
 from ..sampling import (
     band_boundary_measure_estimate,
     band_boundary_quadrature,
@@ -88,10 +88,21 @@ class AbstractCSG(AbstractGeometry):
 
     @property
     def measure(self) -> Float[Array, ""]:
+        """Exact area of a 2D tree of rectangles, polygons and circles (boundary integration
+        over the leaves' arrangement, `_planar_measure`); other trees raise ValueError."""
+        from ._planar_measure import exact_planar_measures, is_exact_planar
+
+        if is_exact_planar(self):
+            return exact_planar_measures(self)[0]
         raise no_closed_form(self, "area / volume", "measure_estimate")
 
     @property
     def boundary_measure(self) -> Float[Array, ""]:
+        """Exact perimeter where `measure` is exact; other trees raise ValueError."""
+        from ._planar_measure import exact_planar_measures, is_exact_planar
+
+        if is_exact_planar(self):
+            return exact_planar_measures(self)[1]
         raise no_closed_form(self, "boundary measure", "boundary_measure_estimate")
 
     def _boundary_quadrature(self, n: int, key: PRNGKeyArray):
@@ -100,11 +111,21 @@ class AbstractCSG(AbstractGeometry):
         return band_boundary_quadrature(self, n, key)  # a smooth blend somewhere below
 
     def _measure_estimate(self, n: int, key: PRNGKeyArray):
+        from ._planar_measure import is_exact_planar, planar_measures
+
+        if is_exact_planar(self):
+            area = planar_measures(self)[0]
+            return MeasureEstimate(area, jnp.zeros_like(area))
         if self._piecewise_boundary:
             return csg_measure_estimate(self, n, key)
         return box_measure_estimate(self, n, key)
 
     def _boundary_measure_estimate(self, n: int, key: PRNGKeyArray):
+        from ._planar_measure import is_exact_planar, planar_measures
+
+        if is_exact_planar(self):
+            perimeter = planar_measures(self)[1]
+            return MeasureEstimate(perimeter, jnp.zeros_like(perimeter))
         if self._piecewise_boundary:
             return csg_boundary_measure_estimate(self, n, key)
         return band_boundary_measure_estimate(self, n, key)

@@ -8,9 +8,12 @@ measure, then a uniform point on it) and kept by three tests:
    leaf's points not strictly inside the other operand, a difference keeps A's points outside
    B and B's points inside A).
 2. Two-sided: the tree's SDF has opposite signs a small step to either side along the leaf's
-   normal.  This rejects pieces that operands share from opposite sides, such as the inner
-   seam of two rectangles placed side by side (interior to their union although the SDF
-   vanishes there), or a subtracted box flush with the inside of a face.
+   normal, rising in the direction of the leaf's oriented normal (below).  This rejects
+   pieces that operands share from opposite sides, such as the inner seam of two rectangles
+   placed side by side (interior to their union although the SDF vanishes there), or a
+   subtracted box flush with the inside of a face, and a leaf's piece that lies on the
+   result's boundary seen from the wrong side (an edge of an empty intersection's operand
+   flush with another leaf's edge), which the other leaf carries with the right normal.
 3. Owned (the coincident-piece rule, DESIGN.md section 10): where several leaves carry the same
    piece of the result's boundary with the same *oriented* normal (flush outer edges of an
    L-shape built from two rectangles, `C | C`, a subtracted neighbour touching from outside,
@@ -31,7 +34,8 @@ candidate with the same oriented normal as
 its own leaf i when |o_j| <= tol there and o_j(x + h n) - o_j(x - h n) has the sign of
 o_i(x + h n) - o_i(x - h n) with magnitude above h (normals within 60 degrees; coincident
 pieces have equal normals, so the margin only excludes transversal crossings, a set of
-measure zero).
+measure zero).  `keep_test` applies the three tests to given points; the exact planar
+measures (`opifex.geometry.csg._planar_measure`) classify arrangement pieces with it.
 """
 
 from __future__ import annotations
@@ -123,13 +127,46 @@ def boundary_candidates(
     points, normals = points[pick], normals[pick]
 
     x = jax.lax.stop_gradient(points)
+    keep, own_slope = keep_test(geometry, x, normals, leaf)
+    if predicate is not None:
+        keep = keep & jax.vmap(predicate)(x)
+    orientation = jnp.where(own_slope > 0, 1.0, -1.0).astype(normals.dtype)[:, None]
+    keep = jax.lax.stop_gradient(keep)
+    return Candidates(points, orientation * normals, keep, jnp.sum(leaf_measure))
+
+
+def keep_test(
+    geometry,
+    x: Float[Array, "m dim"],
+    normals: Float[Array, "m dim"],
+    leaf: Array,
+    stacked: bool = False,
+) -> tuple[Bool[Array, " m"], Float[Array, " m"]]:
+    """The three keep tests of the module docstring for points `x` on the boundaries of the
+    leaves `leaf` (shape `(m,)`, indices in `_leaf_sdfs` order) with those leaves' normals.
+
+    Returns whether each point is kept (on the result's boundary, two-sided, owned by its
+    leaf) and its own leaf's oriented slope o_i(x + h n) - o_i(x - h n), whose sign orients
+    `normals` as the result's outward normal.  `normals` of either sign give the same answer.
+    Pass stopped points: the tests are not differentiable.
+
+    `stacked` (static) evaluates the leaves' SDFs in one vmapped call on the three point sets
+    stacked: the same values, and a third of the program to compile (measured: 4.9 s -> 2.2 s
+    for a tree of two 8-gons and two rectangles), but slower to run on many points (a slotted
+    annulus' boundary sampler, 10^5 points: 157 ms -> 200 ms).  The samplers keep three calls;
+    the exact planar measures, which test a few thousand points, stack.
+    """
+    m = x.shape[0]
     tol = tolerance(geometry)
     step = 16 * tol * jax.lax.stop_gradient(normals)
     leaves = jax.vmap(geometry._leaf_sdfs)
-    o0, o_plus, o_minus = leaves(x), leaves(x + step), leaves(x - step)  # (m, k) each
+    if stacked:
+        o0, o_plus, o_minus = jnp.split(leaves(jnp.concatenate([x, x + step, x - step])), 3)
+    else:
+        o0, o_plus, o_minus = leaves(x), leaves(x + step), leaves(x - step)  # (m, k) each
+    n_leaves = o0.shape[1]
     d0, d_plus, d_minus = (combine_leaves(geometry, o) for o in (o0, o_plus, o_minus))
     slope = o_plus - o_minus
-    on_boundary = (jnp.abs(d0) <= tol) & ((d_plus > 0) != (d_minus > 0))
     if n_leaves <= _UNROLL:
         # columns one by one: XLA on CPU reduces a short minor axis slowly (see `vsum`)
         cols = [slope[:, j] for j in range(n_leaves)]
@@ -143,9 +180,12 @@ def boundary_candidates(
         carries = (jnp.abs(o0) <= tol) & (slope * own_slope[:, None] > 0)
         carries = carries & (jnp.abs(slope) > 16 * tol)
         taken = jnp.any(carries & (jnp.arange(n_leaves)[None, :] < leaf[:, None]), axis=1)
-    keep = on_boundary & ~taken
-    if predicate is not None:
-        keep = keep & jax.vmap(predicate)(x)
-    orientation = jnp.where(own_slope > 0, 1.0, -1.0).astype(normals.dtype)[:, None]
-    keep = jax.lax.stop_gradient(keep)
-    return Candidates(points, orientation * normals, keep, jnp.sum(leaf_measure))
+    # two-sided *outward along the oriented normal*: the tree's SDF must rise across the point
+    # in the direction the leaf's own oriented SDF rises.  A leaf whose piece lies on the
+    # result's boundary from the wrong side (the edge of an operand of an empty intersection
+    # flush with another leaf's edge) is not where the result's boundary comes from; the
+    # leaf that is carries it with the right normal.  Without the direction test such a
+    # piece was counted twice (measured: 6.5 instead of 6.0 on a random oracle tree).
+    outward = (d_plus > d_minus) == (own_slope > 0)
+    on_boundary = (jnp.abs(d0) <= tol) & ((d_plus > 0) != (d_minus > 0)) & outward
+    return on_boundary & ~taken, own_slope
