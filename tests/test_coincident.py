@@ -30,6 +30,7 @@ from opifex.geometry import (
     tagged_boundary_quadrature,
     translate,
 )
+from opifex.geometry.sampling import csg_boundary_measure_estimate, csg_measure_estimate
 
 N_SAMPLES = 20_000
 N_MEASURE = 100_000
@@ -37,11 +38,13 @@ N_MEASURE = 100_000
 
 @jax.jit
 def _sample_and_estimate(g, key):
-    """Quadrature and both estimates compiled as one program (the suite's time is compiles)."""
+    """Quadrature and both Monte-Carlo estimates compiled as one program (the suite's time is
+    compiles).  The sampling estimators are called directly: for 2D trees of rectangles,
+    polygons and circles the public `*_estimate` methods return the exact value (stderr 0)."""
     return (
         g.boundary_quadrature(N_SAMPLES, key),
-        g.boundary_measure_estimate(N_MEASURE, key),
-        g.measure_estimate(N_MEASURE, key),
+        csg_boundary_measure_estimate(g, N_MEASURE, key),
+        csg_measure_estimate(g, N_MEASURE, key),
     )
 
 
@@ -216,7 +219,9 @@ def test_standard_errors_are_honest():
     # the disc meets the L only at... nowhere: it is disjoint, so the truth is additive
     area, perimeter = 3.0 + np.pi * 0.25, 8.0 + np.pi
     keys = jax.random.split(jax.random.PRNGKey(8), 24)
-    both = jax.jit(lambda k: (g.measure_estimate(2000, k), g.boundary_measure_estimate(2000, k)))
+    both = jax.jit(
+        lambda k: (csg_measure_estimate(g, 2000, k), csg_boundary_measure_estimate(g, 2000, k))
+    )
     za, zb = [], []
     for k in keys:
         m, b = both(k)
@@ -234,7 +239,7 @@ def test_measure_estimate_gradient_is_the_shape_derivative():
 
     def area(r, cx):
         g = rect(-1, -1, 1, 1) - Circle(center=jnp.array([cx, 0.0]), radius=r)
-        return g.measure_estimate(n, key).value
+        return csg_measure_estimate(g, n, key).value
 
     r = 0.5
     d_r, d_cx = jax.grad(area, argnums=(0, 1))(r, 1.0)
@@ -261,7 +266,10 @@ def test_exact_measures_and_errors():
         est = g.measure_estimate(10, key)
         assert isinstance(est, MeasureEstimate) and float(est.stderr) == 0.0
         np.testing.assert_allclose(float(est.value), area, rtol=1e-14)
-    for g in (L_SHAPE, smooth_union(c, translate(c, jnp.ones(2)), 0.1)):
+    # exact for 2D trees of rectangles, polygons and circles (tests/test_planar_measure.py)
+    np.testing.assert_allclose(float(L_SHAPE.measure), 3.0, rtol=1e-14)
+    stacked = CASES_3D["boxes stacked with overlapping coplanar sides"][0]
+    for g in (stacked, smooth_union(c, translate(c, jnp.ones(2)), 0.1)):
         with pytest.raises(ValueError, match="measure_estimate"):
             _ = g.measure
         with pytest.raises(ValueError, match="boundary_measure_estimate"):

@@ -183,9 +183,9 @@ def point_mesh_distance(x: np.ndarray, tri: np.ndarray) -> np.ndarray:
 
 def winding_number(x: np.ndarray, tri: np.ndarray) -> np.ndarray:
     """Generalised winding number of a closed triangle mesh about points (P, 3): the summed
-    solid angles of the triangles over 4 pi (Van Oosterom and Strackee 1983), 1 inside and 0
-    outside an outward-oriented mesh (computed here rather than by manifold3d, so that
-containment does not rest on the library that built the mesh)."""
+        solid angles of the triangles over 4 pi (Van Oosterom and Strackee 1983), 1 inside and 0
+        outside an outward-oriented mesh (computed here rather than by manifold3d, so that
+    containment does not rest on the library that built the mesh)."""
 
     def dot(u, v):
         return np.einsum("btk,btk->bt", u, v)

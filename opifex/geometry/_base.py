@@ -304,9 +304,10 @@ class AbstractPrimitive(AbstractGeometry):
 def no_closed_form(geometry: AbstractGeometry, what: str, estimator: str) -> ValueError:
     """The error a CSG result raises for `measure` / `boundary_measure`."""
     return ValueError(
-        f"the {what} of a {type(geometry).__name__} has no closed form (only primitives and "
-        f"rigid motions, scalings and tags of them do); use {estimator}(n_points, key), which "
-        "returns the Monte-Carlo value with its standard error"
+        f"the {what} of this {type(geometry).__name__} has no closed form (primitives, rigid "
+        "motions, scalings and tags of them, and 2D sharp CSG trees of rectangles, polygons "
+        f"and circles have one); use {estimator}(n_points, key), which returns the "
+        "Monte-Carlo value with its standard error"
     )
 
 
