@@ -69,3 +69,17 @@ def tree_allclose(a, b, rtol: float | None = None, atol: float | None = None) ->
 @pytest.fixture
 def key():
     return jax.random.PRNGKey(0)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """Drop JAX's in-memory caches of compiled programs after each test file.
+
+    XLA's CPU backend maps memory for every executable it loads, and a worker that keeps the
+    executables of every file it ran (a few thousand programs) passes the kernel's default
+    limit of 65530 memory maps: the next compile then segfaults (seen twice in a full run, in
+    whichever worker got most files; one file's programs are ~5000 maps).  Files rarely share
+    programs, and those they share come back from the on-disk compilation cache above.
+    """
+    yield
+    jax.clear_caches()
