@@ -58,7 +58,7 @@ class AtomContext(NamedTuple):
         default lengths of `FixBondLengths`, the centre of mass of `FixCenterOfMass`).
     masses: (n,) atomic masses.
     free: (n,) False for atoms frozen by a `FixAtoms` constraint.
-    lattice: (d, d) lattice vectors (rows) of a periodic cell, or None.
+    cell: the `PeriodicCell` of a periodic system (minimum images), or None.
     tol: scalar constraint tolerance (length units) that violations are judged against.
     active: scalar band (length units, a few ulps of the coordinates) within which an
         inequality counts as active.  It is far below `tol` on purpose: an atom that is
@@ -69,7 +69,7 @@ class AtomContext(NamedTuple):
     reference: Float[Array, "n d"]
     masses: Float[Array, " n"]
     free: Bool[Array, " n"]
-    lattice: Float[Array, "d d"] | None
+    cell: PeriodicCell | None
     tol: Float[Array, ""]
     active: Float[Array, ""]
 
@@ -106,8 +106,8 @@ def _mask(idx: Array | None, n: int) -> Array:
     return jnp.zeros(n, bool).at[idx].set(True)
 
 
-def _minimum_image(disp: Array, lattice: Array | None) -> Array:
-    return disp if lattice is None else PeriodicCell(lattice).minimum_image(disp)
+def _minimum_image(disp: Array, cell: PeriodicCell | None) -> Array:
+    return disp if cell is None else cell.minimum_image(disp)
 
 
 def _nonnegative_scalar(name: str):
@@ -264,9 +264,9 @@ class FixBondLengths(AbstractAtomConstraint):
     def _vectors(self, x, ctx):
         i, j = self.pairs[:, 0], self.pairs[:, 1]
         r = x[j] - x[i]
-        if ctx.lattice is not None:
+        if ctx.cell is not None:
             r0 = ctx.reference[j] - ctx.reference[i]
-            r = r + (_minimum_image(r0, ctx.lattice) - r0)
+            r = r + (_minimum_image(r0, ctx.cell) - r0)
         return r
 
     def _targets(self, ctx):
@@ -490,7 +490,7 @@ class MinimumDistance(AbstractAtomConstraint):
         """(n, n, d) axes u_ab (a -> b), distances, share of the correction moving a, and
         the mask of distinct selected pairs."""
         n = x.shape[0]
-        r = _minimum_image(x[None, :, :] - x[:, None, :], ctx.lattice)
+        r = _minimum_image(x[None, :, :] - x[:, None, :], ctx.cell)
         d = safe_norm(r)
         idx = jnp.arange(n)
         # coincident atoms: an antisymmetric fallback axis so the pair is still separated

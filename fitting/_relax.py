@@ -158,6 +158,11 @@ def _prepare(
             raise ValueError(f"cell must be 3D for a molecule's (n, 3) positions, got {cell.dim}D")
     if relax_cell and cell is None:
         raise ValueError("relax_cell=True needs a periodic cell: pass cell=PeriodicCell(...)")
+    if relax_cell and not cell.fully_periodic:
+        raise ValueError(
+            f"relax_cell=True needs a fully periodic cell, got pbc={cell.pbc}: the stress "
+            "along an open axis is not defined; relax the positions in a fixed cell instead"
+        )
     if relax_cell and constraints:
         raise ValueError(
             "relax_cell=True does not take constraints yet (they would have to follow the "
@@ -228,6 +233,7 @@ def _prepare(
         "reference": x,
         "masses": molecule.masses.astype(dtype),
         "lattice0": lattice0,
+        "cell0": None if cell is None else cell.with_lattice(lattice0),
         "pressure": jnp.asarray(pressure, dtype),
         "fmax": jnp.asarray(fmax, dtype),
         "tol": jnp.asarray(constraint_tol, dtype),
@@ -258,7 +264,7 @@ def _allocate(graph_info, positions, lattices) -> Any:
     for k, x in enumerate(positions):  # host-side allocation, once per structure
         c = cell
         if lattices is not None:
-            c = PeriodicCell(np.asarray(lattices).reshape(-1, 3, 3)[k])
+            c = PeriodicCell(np.asarray(lattices).reshape(-1, 3, 3)[k], cell.pbc)
         specs.append(allocate_radius_graph(x, cutoff, cell=c, capacity_factor=capacity_factor))
     spec = specs[0]
     if len(specs) > 1:
@@ -460,7 +466,7 @@ def _run(
         raise RuntimeError(f"{caller} failed{where}: {messages[bad]}")
 
     def as_cell(lattice):
-        return PeriodicCell(jnp.asarray(lattice))
+        return PeriodicCell(jnp.asarray(lattice), cell.pbc)
 
     if batched:
         mol = _with_positions(molecule, out["positions"])

@@ -40,8 +40,13 @@ def _parts(config, dyn):
     solver = eqx.combine(dyn["solver"], config["solver"])
     ref = dyn["reference"]
     free = ac.free_mask(constraints, ref.shape[0])
-    ctx = ac.AtomContext(ref, dyn["masses"], free, dyn["lattice0"], dyn["tol"], dyn["active"])
+    ctx = ac.AtomContext(ref, dyn["masses"], free, dyn["cell0"], dyn["tol"], dyn["active"])
     return energy, constraints, solver, ctx
+
+
+def as_cell(dyn, lattice):
+    """The starting cell (its pbc and minimum-image tables) with the lattice `lattice`."""
+    return None if lattice is None else dyn["cell0"].with_lattice(lattice)
 
 
 def unpack(config, dyn, z):
@@ -60,7 +65,7 @@ def _graph(config, dyn, z):
     if spec is None:
         return None, jnp.asarray(False)
     x, lattice = unpack(config, dyn, jax.lax.stop_gradient(z))
-    cell = None if lattice is None else PeriodicCell(lattice)
+    cell = as_cell(dyn, lattice)
     graph = radius_graph(x, config["radius"], cell=cell, spec=spec)
     overflow = graph.overflow
     if spec.periodic and spec.method == "dense" and config["relax_cell"]:
@@ -95,7 +100,7 @@ def objective_fn(config, dyn, energy):
 
     def objective(z, graph):
         x, lattice = unpack(config, dyn, z)
-        cell = None if lattice is None else PeriodicCell(lattice)
+        cell = as_cell(dyn, lattice)
         e = energy(x, cell, graph)
         h = e
         if config["relax_cell"]:
@@ -142,7 +147,7 @@ def _atom_forces(config, dyn, z, f):
 def _finish(config, dyn, energy, constraints, ctx, z, extra):
     """Everything the host needs, at the final rows z (a freshly built graph)."""
     x, lattice = unpack(config, dyn, z)
-    cell = None if lattice is None else PeriodicCell(lattice)
+    cell = as_cell(dyn, lattice)
     graph, overflow = _graph(config, dyn, z)
     e, g = jax.value_and_grad(lambda x: energy(x, cell, graph))(x)
     f_atoms = -g
