@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import optimistix as optx
 
 from opifex.geometry._numerics import safe_norm
-from opifex.geometry.molecular import PeriodicCell, radius_graph
+from opifex.geometry.molecular import radius_graph
 
 from . import _atom_constraints as ac
 
@@ -67,13 +67,9 @@ def _graph(config, dyn, z):
     x, lattice = unpack(config, dyn, jax.lax.stop_gradient(z))
     cell = as_cell(dyn, lattice)
     graph = radius_graph(x, config["radius"], cell=cell, spec=spec)
-    overflow = graph.overflow
-    if spec.periodic and spec.method == "dense" and config["relax_cell"]:
-        # the dense search covers |image| <= spec.images; a cell that shrank needs more
-        # images, which radius_graph itself does not report
-        widths = cell.perpendicular_widths
-        overflow = overflow | jnp.any(config["radius"] > jnp.asarray(spec.images) * widths)
-    return graph, overflow
+    # radius_graph reports a graph that may be incomplete for `spec` (too few images for a
+    # shrunken cell, bins thinner than the cutoff, capacities exceeded)
+    return graph, graph.overflow
 
 
 def _refresh(config, dyn, z, graph, overflow, x_build):

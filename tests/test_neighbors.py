@@ -152,7 +152,7 @@ def test_bad_input():
         radius_graph(pos, 1.0, cell=jnp.eye(3))
     with pytest.raises(ValueError, match="method must be"):
         radius_graph(pos, 1.0, method="kd")
-    with pytest.raises(ValueError, match="at least 3 bins per axis"):
+    with pytest.raises(ValueError, match="at least 3 bins per periodic axis"):
         allocate_radius_graph(pos, 2.0, cell=PeriodicCell(5.0 * jnp.eye(3)), method="cells")
     spec = allocate_radius_graph(pos, 1.0)
     with pytest.raises(ValueError, match="different periodicity"):

@@ -290,9 +290,9 @@ class PeriodicCell(eqx.Module):
         nearest = jnp.round(f)
         tol = 16 * jnp.finfo(f.dtype).eps * jnp.maximum(1.0, jnp.abs(f))
         g = jnp.where(jnp.abs(f - nearest) <= tol, nearest, f)
-        g = g - jnp.floor(g)
-        f = jnp.where(jnp.asarray(self.pbc), g, f)
-        return self.to_cartesian(f)
+        # subtract whole lattice vectors only, so a wrapped point comes back bit for bit
+        n = jnp.where(jnp.asarray(self.pbc), jnp.floor(g), 0.0)
+        return as_float_array(x) - self.to_cartesian(n)
 
     def image_coefficients(self, displacement: Float[ArrayLike, "... d"]) -> Float[Array, "... d"]:
         """Integer (as float) n with displacement - n @ L the minimum image; 0 on open axes.

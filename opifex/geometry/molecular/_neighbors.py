@@ -43,10 +43,11 @@ class NeighborSpec(NamedTuple):
 
     method: str  # "dense" or "cells"
     capacity: int  # maximum number of edges
-    periodic: bool
-    images: tuple[int, ...] = ()  # dense: image range per axis
+    periodic: bool  # a cell was given
+    images: tuple[int, ...] = ()  # dense: image range per axis (0 along open axes)
     grid: tuple[int, ...] = ()  # cells: bins per axis
     bin_capacity: int = 0
+    pbc: tuple[bool, ...] = ()  # the cell's pbc (all False for an open system)
 
 
 class RadiusGraph(eqx.Module):
@@ -68,18 +69,27 @@ class RadiusGraph(eqx.Module):
     overflow: Bool[Array, ""]
 
 
-def _frame(positions, cell, cutoff):
-    """Lattice, origin and fractional coordinates (open systems use their bounding box)."""
-    if cell is not None:
-        lattice = cell.lattice_vectors
-        frac = cell.to_fractional(positions)
-        return lattice, jnp.zeros(positions.shape[-1], positions.dtype), frac
-    lo = jnp.min(positions, axis=0)
-    extent = jnp.max(positions, axis=0) - lo
+def _frame(positions, lattice, pbc, cutoff):
+    """(frame lattice, origin, fractional coordinates) with x = origin + f @ frame.
+
+    Periodic axes keep the cell's lattice vector.  Along an open axis (every axis of an
+    open system, whose lattice is the identity) the frame's vector is the cell's, stretched
+    to span the atoms' extent, so its fractional coordinates lie in [0, 1); never thinner
+    than the cutoff, so a grid of at least one bin covers it.
+    """
+    d = positions.shape[-1]
+    if lattice is None:
+        lattice = jnp.eye(d, dtype=positions.dtype)
+    frac = jnp.linalg.solve(lattice.T, positions.T).T
+    if all(pbc):
+        return lattice, jnp.zeros(d, positions.dtype), frac
+    periodic = jnp.asarray(pbc)
+    lo = jnp.where(periodic, 0.0, jnp.min(frac, axis=0))
+    extent = jnp.max(frac, axis=0) - lo
     # pad so the largest coordinate is strictly inside, and never thinner than the cutoff
-    extent = jnp.maximum(extent * (1 + 1e-9) + 1e-12, cutoff)
-    lattice = jnp.diag(extent)
-    return lattice, lo, (positions - lo[None, :]) / extent[None, :]
+    thinnest = cutoff / _perpendicular_widths(lattice)
+    stretch = jnp.where(periodic, 1.0, jnp.maximum(extent * (1 + 1e-9) + 1e-12, thinnest))
+    return lattice * stretch[:, None], lo @ lattice, (frac - lo[None, :]) / stretch[None, :]
 
 
 def _perpendicular_widths(lattice):
@@ -101,6 +111,14 @@ def _compact(capacity, valid, senders, receivers, shifts):
 def _dense_candidates(spec, wrapped, lattice, cutoff):
     n, d = wrapped.shape
     rng = [range(-k, k + 1) for k in spec.images] if spec.periodic else [range(1)] * d
+    # how many images the live cell needs: a vector shorter than the cutoff has
+    # |fractional component k| < cutoff / w_k, so |s_k| <= ceil(cutoff / w_k) for wrapped pairs
+    if spec.periodic:
+        needed = jnp.ceil(cutoff / _perpendicular_widths(lattice))
+        allocated = jnp.asarray(spec.images, needed.dtype)
+        too_few = jnp.any(jnp.asarray(spec.pbc) & (needed > allocated))
+    else:
+        too_few = jnp.asarray(False)
     shifts = jnp.asarray(list(itertools.product(*rng)), jnp.int32)  # (S, d)
     offsets = shifts.astype(wrapped.dtype) @ lattice
     disp = (wrapped[None, :, None, :] - wrapped[:, None, None, :]) + offsets[None, None]
@@ -110,7 +128,7 @@ def _dense_candidates(spec, wrapped, lattice, cutoff):
     self_image = (i == j) & jnp.all(shifts == 0, axis=-1)[None, None, :]
     valid = (dist < cutoff) & ~self_image
     k = jnp.broadcast_to(shifts[None, None], (*dist.shape, d))
-    return valid.ravel(), i.ravel(), j.ravel(), k.reshape(-1, d), jnp.asarray(False)
+    return valid.ravel(), i.ravel(), j.ravel(), k.reshape(-1, d), too_few
 
 
 def _cell_edges(spec, wrapped_frac, wrapped, lattice, cutoff):
@@ -138,21 +156,18 @@ def _cell_edges(spec, wrapped_frac, wrapped, lattice, cutoff):
     bin_overflow = jnp.any(rank >= spec.bin_capacity)
 
     # Half shell: the own bin plus the lexicographically positive half of the neighbours
-    # (13 of 26 in 3D).  With >= 3 bins per axis (or no wrapping) bin b + o and b - o are
+    # (13 of 26 in 3D).  With >= 3 bins per periodic axis (open axes do not wrap) b + o and b - o are
     # distinct, so every unordered pair {i, j + image} is found exactly once: from i when j's
     # bin is at a positive offset, and within the own bin only as i < j.  Each pair is then
     # emitted in both directions with opposite shifts, halving the candidate pass.
     half = [o for o in itertools.product((-1, 0, 1), repeat=d) if o > (0,) * d]
     offsets = jnp.asarray([(0,) * d, *half], jnp.int32)  # (1 + (3^d - 1) / 2, d)
     nb = cell_of[:, None, :] + offsets[None, :, :]
-    if spec.periodic:
-        shift = jnp.floor_divide(nb, grid[None, None, :])
-        nb_ok = jnp.ones(nb.shape[:2], bool)
-        nb = nb - shift * grid[None, None, :]
-    else:
-        shift = jnp.zeros_like(nb)
-        nb_ok = jnp.all((nb >= 0) & (nb < grid[None, None, :]), axis=-1)
-        nb = jnp.clip(nb, 0, grid[None, None, :] - 1)
+    periodic = jnp.asarray(spec.pbc)[None, None, :]  # wrap periodic axes, clip open ones
+    inside = (nb >= 0) & (nb < grid[None, None, :])
+    shift = jnp.where(periodic, jnp.floor_divide(nb, grid[None, None, :]), 0)
+    nb_ok = jnp.all(periodic | inside, axis=-1)
+    nb = jnp.where(periodic, nb - shift * grid[None, None, :], jnp.clip(nb, 0, grid[None, None, :] - 1))
     nb_bin = jnp.sum(nb * strides[None, None, :], axis=-1)  # (n, n_offsets)
     shift_cart = shift.astype(wrapped.dtype) @ lattice  # (n, n_offsets, d)
     cut2 = cutoff * cutoff
@@ -191,9 +206,9 @@ def _cell_edges(spec, wrapped_frac, wrapped, lattice, cutoff):
 
 @functools.partial(jax.jit, static_argnums=0)
 def _update(spec: NeighborSpec, positions, cutoff, lattice_or_none):
-    cell = None if lattice_or_none is None else PeriodicCell(lattice_or_none)
-    lattice, origin, frac = _frame(jax.lax.stop_gradient(positions), cell, cutoff)
-    floor = jnp.floor(frac) if spec.periodic else jnp.zeros_like(frac)
+    live = None if lattice_or_none is None else jax.lax.stop_gradient(lattice_or_none)
+    lattice, origin, frac = _frame(jax.lax.stop_gradient(positions), live, spec.pbc, cutoff)
+    floor = jnp.where(jnp.asarray(spec.pbc), jnp.floor(frac), 0.0)
     wrapped_frac = frac - floor
     wrapped = origin[None, :] + wrapped_frac @ lattice
     if spec.method == "dense":
@@ -209,7 +224,7 @@ def _update(spec: NeighborSpec, positions, cutoff, lattice_or_none):
     mask = jnp.arange(spec.capacity) < jnp.minimum(n_edges, spec.capacity)
     shifts = jnp.where(mask[:, None], shifts, 0)
     disp = positions[receivers] - positions[senders]
-    if cell is not None:  # the live lattice, so displacements are differentiable in it
+    if lattice_or_none is not None:  # the live lattice: displacements differentiable in it
         disp = disp + shifts.astype(positions.dtype) @ lattice_or_none
     disp = jnp.where(mask[:, None], disp, 0.0)
     dist = jnp.where(mask, safe_norm(disp), 0.0)
@@ -250,29 +265,35 @@ def allocate_radius_graph(
         raise ValueError(f"cutoff must be positive, got {cutoff}")
     if method not in ("auto", "dense", "cells"):
         raise ValueError(f"method must be 'auto', 'dense' or 'cells', got {method!r}")
-    n = positions.shape[0]
+    n, d = positions.shape
     periodic = cell is not None
-    lattice, _, frac = _frame(positions, cell, cutoff)
+    pbc = cell.pbc if periodic else (False,) * d
+    lattice_arg = None if cell is None else cell.lattice_vectors
+    lattice, _, frac = _frame(positions, lattice_arg, pbc, cutoff)
     widths = np.asarray(_perpendicular_widths(lattice))
     grid = tuple(int(g) for g in np.maximum(np.floor(widths / cutoff), 1))
-    cells_ok = all(g >= 3 for g in grid) if periodic else True
+    cells_ok = all(g >= 3 for g, p in zip(grid, pbc, strict=True) if p)
     if method == "cells" and not cells_ok:
         raise ValueError(
-            "method='cells' needs at least 3 bins per axis: the cutoff must be below a third "
-            f"of every perpendicular cell width {widths.round(6).tolist()}; use 'dense'"
+            "method='cells' needs at least 3 bins per periodic axis: the cutoff must be below "
+            f"a third of every periodic perpendicular cell width {widths.round(6).tolist()}; "
+            "use 'dense'"
         )
     use_cells = method == "cells" or (method == "auto" and cells_ok and n > DENSE_MAX_ATOMS)
-    images = tuple(math.ceil(cutoff / w) for w in widths) if periodic else ()
+    images = (
+        tuple(math.ceil(cutoff / w) if p else 0 for w, p in zip(widths, pbc, strict=True))
+        if periodic
+        else ()
+    )
     if use_cells:
         f = np.asarray(frac)
-        f = f - np.floor(f) if periodic else f
+        f = np.where(np.asarray(pbc), f - np.floor(f), f)
         bins = np.clip(np.floor(f * np.asarray(grid)).astype(int), 0, np.asarray(grid) - 1)
         occupancy = np.bincount(np.ravel_multi_index(bins.T, grid), minlength=math.prod(grid))
         bin_capacity = max(1, math.ceil(occupancy.max() * capacity_factor))
-        spec = NeighborSpec("cells", 1, periodic, images, grid, bin_capacity)
+        spec = NeighborSpec("cells", 1, periodic, images, grid, bin_capacity, pbc)
     else:
-        spec = NeighborSpec("dense", 1, periodic, images, grid, 0)
-    lattice_arg = None if cell is None else cell.lattice_vectors
+        spec = NeighborSpec("dense", 1, periodic, images, grid, 0, pbc)
     count = int(_update(spec, positions, cutoff, lattice_arg).n_edges)
     capacity = max(1, math.ceil(count * capacity_factor))
     return spec._replace(capacity=capacity)
@@ -304,7 +325,13 @@ def radius_graph(
         spec = allocate_radius_graph(
             positions, cutoff, cell=cell, method=method, capacity_factor=1.0
         )
-    if spec.periodic != (cell is not None):
-        raise ValueError("spec was allocated for a different periodicity than `cell`")
+    pbc = cell.pbc if cell is not None else (False,) * positions.shape[1]
+    if spec.pbc == ():  # a spec written by hand without pbc: all axes alike
+        spec = spec._replace(pbc=(spec.periodic,) * positions.shape[1])
+    if spec.periodic != (cell is not None) or spec.pbc != pbc:
+        raise ValueError(
+            f"spec was allocated for a different periodicity (pbc={spec.pbc}) than `cell` "
+            f"(pbc={pbc}); allocate a new spec"
+        )
     lattice = None if cell is None else cell.lattice_vectors
     return _update(spec, positions, jnp.asarray(cutoff, positions.dtype), lattice)
