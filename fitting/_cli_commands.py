@@ -177,6 +177,28 @@ def _fmax_per_step(energy, positions: np.ndarray, cell, fixed) -> list[float] | 
     return norms.max(axis=1).tolist()
 
 
+# a calculator's results that an input file (ASE's, with a SinglePointCalculator) may carry:
+# they describe the input structure, not the relaxed one, so relaxed.xyz does not repeat them
+# ("energy" and the "forces" column are replaced by the relaxed values)
+_STALE_INFO = ("free_energy", "stress", "virial", "dipole", "magmom")
+_STALE_ARRAYS = ("energies", "stresses", "magmoms", "charge", "charges")
+
+
+def _periodicity(cell, info: dict) -> tuple[list[bool], str]:
+    """The structure's pbc flags and a sentence for the report."""
+    if cell is None:
+        flags = [bool(p) for p in info.get("pbc", (False, False, False))]
+        box = "; its Lattice is kept as a box in the output" if "lattice" in info else ""
+        return flags, f'open system, no periodic axis (pbc="F F F"{box})'
+    flags = [bool(p) for p in cell.pbc]
+    text = " ".join("T" if p else "F" for p in flags)
+    periodic = [f"a{k + 1}" for k in range(3) if flags[k]]
+    kind = {3: "fully periodic", 2: "slab", 1: "wire"}[len(periodic)]
+    open_axes = [f"a{k + 1}" for k in range(3) if not flags[k]]
+    tail = f", open along {' '.join(open_axes)}" if open_axes else ""
+    return flags, f'{kind}: periodic along {" ".join(periodic)}{tail} (pbc="{text}")'
+
+
 def run_relax(args: argparse.Namespace) -> int:
     """`opifex-fit relax STRUCTURE`: relax an XYZ structure, write it and a log."""
     from opifex.geometry import Sphere
@@ -197,6 +219,7 @@ def run_relax(args: argparse.Namespace) -> int:
         text = one_line(err)  # read_xyz's messages start with "file:line:"
         raise CliError(text if str(path) in text else f"{path}: {text}") from None
     energy = _energy(args)
+    pbc, periodicity = _periodicity(cell, info)
     x0 = np.asarray(molecule.positions, dtype=np.float64)
     constraints = []
     if args.fix:
@@ -212,7 +235,9 @@ def run_relax(args: argparse.Namespace) -> int:
         sphere = Sphere(center=jnp.asarray(center), radius=args.inside_sphere)
         constraints.append(KeepInside(sphere, margin=args.margin))
     solver = FIRE() if args.solver == "fire" else LBFGS()
-    progress(f"relaxing {len(x0)} atoms ({args.energy}, {args.solver}, fmax {args.fmax})")
+    progress(
+        f"relaxing {len(x0)} atoms ({args.energy}, {args.solver}, fmax {args.fmax}; {periodicity})"
+    )
     try:
         result = relax(
             molecule,
@@ -232,6 +257,8 @@ def run_relax(args: argparse.Namespace) -> int:
     summary = {
         "structure": str(path),
         "n_atoms": len(x0),
+        "pbc": pbc,
+        "periodicity": periodicity,
         "energy_term": repr(energy).split("(")[0],
         "solver": args.solver,
         "fmax_target": args.fmax,
@@ -256,7 +283,11 @@ def run_relax(args: argparse.Namespace) -> int:
             "largest_atom_radius": float(radii.max()),
         }
     out = Path(args.out)
-    keep = {k: v for k, v in info.items() if k != "comment"}
+    # the input's Lattice and pbc travel with the cell (or, for an open system, with
+    # info["lattice"] / info["pbc"]), so relaxed.xyz has the same header cell as the input
+    keep = {k: v for k, v in info.items() if k not in ("comment", *_STALE_INFO)}
+    if "arrays" in keep:
+        keep["arrays"] = {k: v for k, v in keep["arrays"].items() if k not in _STALE_ARRAYS}
     xyz_info = {
         **keep,
         "energy": float(result.energy),
@@ -283,6 +314,7 @@ def run_relax(args: argparse.Namespace) -> int:
             )
         )
     print(f"relax: {result.message}")
+    print(f"  {periodicity}")
     print(f"  energy {e0:.8f} -> {result.energy:.8f} in {result.steps} steps")
     for name, value in summary["violations"].items():
         print(f"  constraint {name}: violation {value:.3g} (tolerance {result.constraint_tol:.3g})")
