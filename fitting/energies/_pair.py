@@ -42,14 +42,14 @@ COULOMB_CONSTANT_EV_ANGSTROM = 14.399645
 
 
 def _check_minimum_image(cell, cutoff: float, name: str) -> None:
-    widths = cell.perpendicular_widths
+    widths = cell.image_widths  # +inf along open axes
     if is_traced(widths):
         return  # checked at run time by `_guard_minimum_image`
     widths = np.asarray(widths)
     if np.any(2 * cutoff >= widths):
         raise ValueError(
             f"{name}: without a graph the minimum image convention is used, which needs the "
-            f"cutoff {cutoff} below half of every perpendicular cell width "
+            f"cutoff {cutoff} below half of every periodic width of the reduced cell "
             f"{widths.round(6).tolist()}; pass graph=radius_graph(positions, cutoff, cell=cell)"
         )
 
@@ -59,8 +59,8 @@ def _guard_minimum_image(total, cell, cutoff: float, name: str):
     # `_check_minimum_image` (which already raised for a concrete cell)
     return eqx.error_if(
         total,
-        jnp.any(2 * cutoff >= cell.perpendicular_widths),
-        f"{name}: the cutoff is not below half of every perpendicular width of the (traced) "
+        jnp.any(2 * cutoff >= cell.image_widths),
+        f"{name}: the cutoff is not below half of every periodic width of the (traced) "
         "cell, so the minimum image convention is not exact; pass a radius graph",
     )
 

@@ -233,13 +233,20 @@ class PeriodicCell(eqx.Module):
 
     @property
     def image_widths(self) -> Float[Array, " d"]:
-        """Perpendicular widths of the periodic axes (+inf along open axes).
+        """Widths of the periodic lattice in its reduced basis (+inf along open axes).
 
-        In the minimum-image convention a pair term of range `cutoff` sees at most one image
-        of each atom when 2 cutoff < min(image_widths).  Open axes never produce images.
+        Within the span of the periodic lattice vectors, the distance between the opposite
+        faces of the reduced cell along each of them: no nonzero lattice translation is
+        shorter than the smallest.  So in the minimum-image convention a pair term of range
+        `cutoff` sees at most one image of each atom when 2 cutoff < min(image_widths),
+        whatever basis the cell was given in.
         """
         periodic = jnp.asarray(self.pbc)
-        return jnp.where(periodic, self.perpendicular_widths, jnp.inf)
+        basis = jnp.asarray(self._reduction, self.lattice_vectors.dtype) @ self.lattice_vectors
+        basis = basis * periodic[:, None]
+        gram = basis @ basis.T + jnp.diag(~periodic).astype(basis.dtype)
+        dual = jnp.linalg.solve(gram, basis)  # rows D_k with b_i . D_k = delta_ik
+        return jnp.where(periodic, 1.0 / safe_norm(dual), jnp.inf)
 
     def with_lattice(self, lattice_vectors: Float[ArrayLike, "d d"]) -> PeriodicCell:
         """The same cell (pbc and minimum-image tables) with other lattice vectors.
