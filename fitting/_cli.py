@@ -55,7 +55,8 @@ and fitted value) and fit.png (fit.svg without matplotlib).
 """
 
 _RELAX_EPILOG = """\
-STRUCTURE: an XYZ or extended XYZ file (a Lattice= header makes the system periodic).
+STRUCTURE: an XYZ or extended XYZ file (a Lattice= header with its pbc flags, default T T T,
+makes the system periodic along those axes; pbc="F F F" is an open system).
 OUTPUT (in --out): relaxed.xyz (extended XYZ with energy, fmax, steps, converged and a forces
 column), relax_log.json (the energy at every step, the largest atom force at every step
 unless a wall constrains the atoms, and the run summary: start and final energy, final
