@@ -249,3 +249,50 @@ def test_spec_pbc_must_match_the_cell():
     spec = allocate_radius_graph(x, 1.5, cell=PeriodicCell(lat))
     with pytest.raises(ValueError, match="different periodicity"):
         radius_graph(x, 1.5, cell=PeriodicCell(lat, pbc=(True, True, False)), spec=spec)
+
+
+# ------------------------------------------------------------------ energies and relax
+
+
+def _brute_lj(x, lat, pbc, rc):
+    """Shifted LJ (epsilon = sigma = 1) summed over all images within rc, in numpy."""
+    total = 0.0
+    for i, j, *s in _brute_edges(x, lat, pbc, rc):
+        r = np.linalg.norm(x[j] + np.asarray(s) @ lat - x[i])
+        total += 0.5 * ((4 * (r**-12 - r**-6)) - 4 * (rc**-12 - rc**-6))
+    return total
+
+
+def test_slab_energy_with_and_without_graph_matches_brute_force():
+    from fitting.energies import LennardJones
+
+    rng = np.random.default_rng(2)
+    lat = np.array([[6.2, 0.0, 0.0], [1.0, 6.0, 0.0], [0.3, 0.2, 3.0]])
+    # a 2-layer-thick sheet whose periodic copies along c would sit within the cutoff
+    x = rng.uniform(size=(24, 3)) @ np.diag([6.0, 6.0, 2.4]) + np.array([0.0, 0.0, 0.3])
+    keep = np.ones(len(x), bool)
+    for a in range(len(x)):  # no two atoms closer than 0.9 (bounded LJ terms)
+        keep[a] = all(np.linalg.norm(x[a] - x[b]) > 0.9 for b in range(a) if keep[b])
+    x = x[keep]
+    slab = PeriodicCell(lat, pbc=(True, True, False))
+    lj = LennardJones(epsilon=1.0, sigma=1.0, cutoff=2.5)
+    truth = _brute_lj(x, lat, slab.pbc, 2.5)
+    fully = _brute_lj(x, lat, (True,) * 3, 2.5)
+    assert abs(truth - fully) > 0.3  # the open axis matters here
+    with_graph = float(lj(jnp.asarray(x), slab, radius_graph(x, 2.5, cell=slab)))
+    np.testing.assert_allclose(with_graph, truth, rtol=1e-12)
+    # minimum-image pair sum (no graph): the open axis imposes no width condition
+    np.testing.assert_allclose(float(lj(jnp.asarray(x), slab)), truth, rtol=1e-12)
+    with pytest.raises(ValueError, match="periodic width"):
+        lj(jnp.asarray(x), PeriodicCell(lat))  # fully periodic: c is too thin for MIC
+
+
+def test_relax_cell_needs_a_fully_periodic_cell():
+    from fitting import relax
+    from fitting.energies import LennardJones
+    from opifex.geometry import MolecularGeometry
+
+    mol = MolecularGeometry(("Ar",) * 2, jnp.asarray([[0.0, 0.0, 0.0], [1.1, 0.0, 0.0]]))
+    slab = PeriodicCell(4.0 * jnp.eye(3), pbc=(True, True, False))
+    with pytest.raises(ValueError, match="fully periodic"):
+        relax(mol, LennardJones(cutoff=1.9), cell=slab, relax_cell=True)
