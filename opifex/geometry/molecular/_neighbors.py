@@ -11,11 +11,14 @@ Two static-shape algorithms share one output format:
   (exact for skewed cells by the same bound); O(N) work.  Only half the neighbour bins are
   searched and each pair is emitted in both directions.  Used when every axis has >= 3 bins.
 
+Open axes (`cell.pbc[k]` False, and every axis of an open system) are neither wrapped nor
+imaged: the search frame stretches the lattice vector along them to the atoms' extent.
+
 `allocate_radius_graph` runs on the host with concrete inputs and sizes the static
 capacities; `radius_graph` (jittable with a given spec) fills them and reports overflow as
-data: `overflow` is True when the edges or a bin exceeded capacity, or when the positions or
-cell changed so much that the bins no longer cover the cutoff, and then the result is
-incomplete and must be reallocated.
+data, computed on the device: `overflow` is True whenever the result may be incomplete for
+the spec (edges or a bin over capacity, a dense search with fewer images than the live cell
+and cutoff need, bins thinner than the cutoff), and then it must be reallocated.
 """
 
 from __future__ import annotations
