@@ -328,6 +328,8 @@ def _solve(config, dyn, graph_info, max_reallocations):
         overflow = np.asarray(out["overflow"])
         if not overflow.any() or reallocations >= max_reallocations or spec is None:
             break
+        if not np.all(np.isfinite(out["positions"])):
+            break  # blew up: reported as non-finite, nothing to reallocate for
         # continue from the iterate whose evaluation overflowed, in the solver state it was
         # proposed from, with the budget that is left: the same steps as an uninterrupted
         # run.  The reference (FixAtoms, bond lengths) stays the original start.

@@ -206,7 +206,11 @@ def test_reused_spec_is_complete_or_overflows(method):
     for pbc in [(True, True, True), (True, True, False)]:
         cell = PeriodicCell(lat, pbc=pbc)
         spec = allocate_radius_graph(x, 2.2, cell=cell, method=method, capacity_factor=3.0)
-        jitted = jax.jit(lambda x, c, L: radius_graph(x, c, cell=cell.with_lattice(L), spec=spec))
+
+        def on_device(x, c, lat, cell=cell, spec=spec):
+            return radius_graph(x, c, cell=cell.with_lattice(lat), spec=spec)
+
+        jitted = jax.jit(on_device)
         for scale in (1.0, 0.9, 0.75, 0.5):
             shrunk = PeriodicCell(lat * scale, pbc)
             outcomes.append(_complete_or_overflow(x * scale, 2.2, shrunk, spec))

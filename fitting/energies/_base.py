@@ -43,6 +43,18 @@ def check_call(positions, cell, graph) -> Array:
     return positions
 
 
+def nan_unless_finite(total: Array, positions: Array, cell: PeriodicCell | None) -> Array:
+    """`total`, or NaN when a position (or the lattice) is not finite.
+
+    A NaN atom has no neighbours within any cutoff (every comparison with NaN is False), so
+    without this a pair sum would quietly drop it and return a plausible number.
+    """
+    ok = jnp.all(jnp.isfinite(positions))
+    if cell is not None:
+        ok = ok & jnp.all(jnp.isfinite(cell.lattice_vectors))
+    return jnp.where(ok, total, jnp.nan)
+
+
 def check_cutoff(x) -> float | None:
     """Converter for a static interaction range: None, or a positive finite Python float."""
     if x is None:

@@ -14,7 +14,7 @@ from jaxtyping import Array, Float, Int
 
 from opifex.geometry._numerics import as_float_array, safe_norm, vdot
 
-from ._base import AbstractEnergy, check_call, check_indices
+from ._base import AbstractEnergy, check_call, check_indices, nan_unless_finite
 
 
 def _index_array(name: str, width: int):
@@ -74,7 +74,7 @@ class HarmonicBonds(AbstractEnergy):
     def __call__(self, positions, cell=None, graph=None):
         positions = check_call(positions, cell, graph)
         check_indices(self.pairs, positions.shape[0], "pairs")
-        return _bond_sum(self, positions, cell)
+        return nan_unless_finite(_bond_sum(self, positions, cell), positions, cell)
 
 
 # Jitted as wholes (as the pair sums): eager calls would otherwise dispatch every small
@@ -146,7 +146,7 @@ class HarmonicAngles(AbstractEnergy):
     def __call__(self, positions, cell=None, graph=None):
         positions = check_call(positions, cell, graph)
         check_indices(self.triples, positions.shape[0], "triples")
-        return _angle_sum(self, positions, cell)
+        return nan_unless_finite(_angle_sum(self, positions, cell), positions, cell)
 
 
 @eqx.filter_jit

@@ -40,7 +40,7 @@ from jaxtyping import Array, ArrayLike, Float
 from opifex.geometry._numerics import as_float_array, safe_norm
 from opifex.geometry.molecular import NeighborSpec, PeriodicCell, RadiusGraph, radius_graph
 
-from ._base import AbstractEnergy, check_call, check_cutoff
+from ._base import AbstractEnergy, check_call, check_cutoff, nan_unless_finite
 from ._pair import _check_minimum_image, _guard_minimum_image
 
 
@@ -179,7 +179,7 @@ class GNOEnergy(AbstractEnergy):
         self._check_atoms(positions.shape[0])
         if graph is None and cell is not None and not self._use_spec(cell):
             _check_minimum_image(cell, self.cutoff, type(self).__name__)
-        return _energy(self, positions, cell, graph)
+        return nan_unless_finite(_energy(self, positions, cell, graph), positions, cell)
 
     def energies(self, positions: Float[ArrayLike, "b n d"]) -> Float[Array, " b"]:
         """Energies of a batch of open (non-periodic) configurations of the same atoms.

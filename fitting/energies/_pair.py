@@ -35,7 +35,7 @@ from jaxtyping import Array, Float, Int
 from opifex.geometry._numerics import as_float_array, safe_norm, safe_sqrt
 from opifex.geometry._validation import check_shape, is_traced, positive
 
-from ._base import AbstractEnergy, check_call, check_cutoff
+from ._base import AbstractEnergy, check_call, check_cutoff, nan_unless_finite
 
 # e^2 / (4 pi epsilon_0) in eV * Angstrom / e^2, from the CODATA 2018 constants
 COULOMB_CONSTANT_EV_ANGSTROM = 14.399645
@@ -99,7 +99,7 @@ class AbstractPairEnergy(AbstractEnergy):
             graph = None  # infinite range: every pair, whatever graph the caller built
         if cell is not None and graph is None:
             _check_minimum_image(cell, cutoff, name)
-        return _pair_sum(self, positions, cell, graph)
+        return nan_unless_finite(_pair_sum(self, positions, cell, graph), positions, cell)
 
     def _edge_energy(self, r, i, j, active):
         live = active & (r > 0)

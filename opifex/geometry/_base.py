@@ -182,8 +182,10 @@ class AbstractGeometry(eqx.Module):
 
     # ---------------------------------------------------------------- kernels built on _sdf
     def _normal(self, x: Float[Array, " dim"]) -> Float[Array, " dim"]:
-        """Outward unit normal at one point: the normalised gradient of the SDF."""
-        return safe_normalize(jax.grad(self._sdf)(x))
+        """Outward unit normal at one point: the normalised gradient of the SDF (NaN where
+        the distance is NaN: a face picked by a comparison with NaN is no normal)."""
+        d, g = jax.value_and_grad(self._sdf)(x)
+        return jnp.where(jnp.isnan(d), jnp.nan, safe_normalize(g))
 
     # ---------------------------------------------------------------- public batched API
     def distance(self, x: Float[ArrayLike, "... dim"]) -> Float[Array, "..."]:

@@ -110,8 +110,8 @@ def vdot(a: Array, b: Array) -> Array:
 
 
 def safe_sqrt(x: Array) -> Array:
-    """sqrt with value and derivative 0 (not inf) at x <= 0 (double where)."""
-    ok = x > 0
+    """sqrt with value and derivative 0 (not inf) at x <= 0 (double where); NaN stays NaN."""
+    ok = ~(x <= 0)
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, x, 1.0)), 0.0)
 
 
@@ -137,11 +137,14 @@ def batched_call(kernel: Callable, signature: str, *args: Array) -> Array:
 
 
 def safe_norm(x: Float[Array, "... d"], axis: int = -1, keepdims: bool = False) -> Array:
-    """Euclidean norm whose gradient at the zero vector is zero instead of NaN."""
+    """Euclidean norm whose gradient at the zero vector is zero instead of NaN.
+
+    A vector with a NaN component has norm NaN (the zero-vector branch must not hide it).
+    """
     if axis != -1 and axis != x.ndim - 1:
         x = jnp.moveaxis(x, axis, -1)
     sq = vsum(x * x, keepdims=True)
-    nonzero = sq > jnp.finfo(sq.dtype).tiny
+    nonzero = ~(sq <= jnp.finfo(sq.dtype).tiny)  # NaN compares False: kept on the sqrt branch
     norm = jnp.where(nonzero, jnp.sqrt(jnp.where(nonzero, sq, 1.0)), 0.0)
     return norm if keepdims else norm[..., 0]
 
@@ -150,19 +153,19 @@ def safe_normalize(x: Float[Array, "... d"], fallback: ArrayLike | None = None) 
     """Unit vector along `x`; at (or numerically at) zero, return `fallback` (default e_0).
 
     The fallback keeps normals *unit and finite* at centres of balls, box centres and other
-    points where the signed distance has a zero (sub)gradient.
+    points where the signed distance has a zero (sub)gradient.  NaN components give NaN.
     """
     norm = safe_norm(x, keepdims=True)
     if fallback is None:
         fallback = jnp.zeros(x.shape[-1], x.dtype).at[0].set(1.0)
-    ok = norm > 0
+    ok = ~(norm <= 0)
     return jnp.where(ok, x / jnp.where(ok, norm, 1.0), jnp.broadcast_to(fallback, x.shape))
 
 
 def safe_div(num: Array, den: Array) -> Array:
-    """`num / den` with 0 where `den == 0` (finite value and gradient)."""
+    """`num / den` with 0 where `den == 0` (finite value and gradient); NaN stays NaN."""
     ok = den != 0
-    return jnp.where(ok, num / jnp.where(ok, den, 1.0), 0.0)
+    return jnp.where(ok, num / jnp.where(ok, den, 1.0), num * 0.0)
 
 
 def orthonormal_frame(n: Float[Array, "3"]) -> tuple[Array, Array]:

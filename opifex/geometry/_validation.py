@@ -54,29 +54,54 @@ def check_value(arr: Array, predicate, name: str, what: str) -> Array:
     return arr
 
 
-def positive(name: str) -> Callable[[ArrayLike], Array]:
-    """Converter: float array whose entries must all be > 0."""
+def _number_array(x: ArrayLike, name: str) -> Array:
+    """A float array from a real numeric input; bools and complex numbers are refused."""
+    kind = np.asarray(x).dtype.kind if not isinstance(x, jax.Array) else jnp.asarray(x).dtype.kind
+    if kind == "b":
+        raise ValueError(f"{name} must be a real number or array of them, got a bool: {x!r}")
+    if kind == "c":
+        raise ValueError(f"{name} must be real, got the complex value {x!r}")
+    if kind not in "iuf":
+        raise ValueError(f"{name} must be a real number or array of them, got {x!r}")
+    return as_float_array(x)
+
+
+def finite(name: str) -> Callable[[ArrayLike], Array]:
+    """Converter: float array whose entries must all be finite (no NaN or inf)."""
 
     def convert(x: ArrayLike) -> Array:
-        return check_value(as_float_array(x), lambda a: a > 0, name, "positive")
+        return check_value(_number_array(x, name), jnp.isfinite, name, "finite")
+
+    return convert
+
+
+def positive(name: str) -> Callable[[ArrayLike], Array]:
+    """Converter: float array whose entries must all be finite and > 0."""
+
+    def convert(x: ArrayLike) -> Array:
+        arr = _number_array(x, name)
+        return check_value(arr, lambda a: (a > 0) & jnp.isfinite(a), name, "positive and finite")
 
     return convert
 
 
 def non_negative(name: str) -> Callable[[ArrayLike], Array]:
-    """Converter: float array whose entries must all be >= 0."""
+    """Converter: float array whose entries must all be finite and >= 0."""
 
     def convert(x: ArrayLike) -> Array:
-        return check_value(as_float_array(x), lambda a: a >= 0, name, "non-negative")
+        arr = _number_array(x, name)
+        ok = lambda a: (a >= 0) & jnp.isfinite(a)  # noqa: E731
+        return check_value(arr, ok, name, "non-negative and finite")
 
     return convert
 
 
 def nonzero_vector(name: str) -> Callable[[ArrayLike], Array]:
-    """Converter: float vector that must not be zero (a direction)."""
+    """Converter: finite float vector that must not be zero (a direction)."""
 
     def convert(x: ArrayLike) -> Array:
-        arr = as_float_array(x)
-        return check_value(arr, lambda a: jnp.any(a != 0), name, "a non-zero vector")
+        arr = _number_array(x, name)
+        ok = lambda a: jnp.any(a != 0) & jnp.all(jnp.isfinite(a))  # noqa: E731
+        return check_value(arr, ok, name, "a non-zero finite vector")
 
     return convert

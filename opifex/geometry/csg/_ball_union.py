@@ -13,8 +13,8 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from .._base import AbstractGeometry, no_closed_form
-from .._numerics import as_float_array, safe_norm, safe_normalize, vmin
-from .._validation import positive
+from .._numerics import safe_norm, safe_normalize, vmin
+from .._validation import finite, positive
 from ..sampling import (
     bounding_box_interior,
     csg_boundary_measure_estimate,
@@ -33,7 +33,7 @@ class BallUnion(AbstractGeometry):
     another ball, so overlapping atoms are not double counted.
     """
 
-    centers: Float[Array, "n dim"] = eqx.field(converter=as_float_array)
+    centers: Float[Array, "n dim"] = eqx.field(converter=finite("centers"))
     radii: Float[Array, " n"] = eqx.field(converter=positive("radii"))
 
     def __check_init__(self):

@@ -17,7 +17,7 @@ from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray
 
 from .._base import AbstractGeometry, BoundarySample, MeasureEstimate
 from .._numerics import as_float_array
-from .._validation import check_shape, is_traced, positive
+from .._validation import check_shape, finite, is_traced, positive
 from ..algebra import rotation_matrix_2d, so3_exp
 
 
@@ -50,7 +50,7 @@ class Posed(AbstractGeometry):
 
     shape: AbstractGeometry
     rotation: Float[Array, "dim dim"] = eqx.field(converter=_as_rotation)
-    translation: Float[Array, " dim"] = eqx.field(converter=as_float_array)
+    translation: Float[Array, " dim"] = eqx.field(converter=finite("translation"))
 
     def __check_init__(self):
         d = self.shape.dim

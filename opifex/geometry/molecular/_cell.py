@@ -57,8 +57,7 @@ def _as_pbc(pbc, dim: int) -> tuple[bool, ...]:
     arr = np.asarray(pbc)
     if arr.dtype != bool or arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != dim):
         raise ValueError(
-            f"pbc must be a bool or a sequence of {dim} bools (one per lattice vector), "
-            f"got {pbc!r}"
+            f"pbc must be a bool or a sequence of {dim} bools (one per lattice vector), got {pbc!r}"
         )
     flags = tuple(bool(p) for p in np.broadcast_to(arr, (dim,)))
     if not any(flags):
@@ -135,8 +134,7 @@ def _relevant_vectors(basis: np.ndarray) -> np.ndarray:
         # a vector m @ basis of length <= `length` has |m_j| <= length / w_j
         bound = np.floor(length / widths + 1e-9).astype(int)
         ranges = [
-            [m for m in range(-bound[j] - 1, bound[j] + 2) if (m - c[j]) % 2 == 0]
-            for j in range(k)
+            [m for m in range(-bound[j] - 1, bound[j] + 2) if (m - c[j]) % 2 == 0] for j in range(k)
         ]
         coeffs = np.asarray(list(itertools.product(*ranges)), np.int64)
         sq = np.einsum("ij,ij->i", coeffs @ basis, coeffs @ basis)

@@ -10,6 +10,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
 from .._numerics import as_float_array, safe_norm
+from .._validation import finite
 from ..algebra import so3_exp
 from ._elements import ATOMIC_MASSES, COVALENT_RADII, VDW_RADII, atomic_numbers
 
@@ -28,7 +29,7 @@ def _as_symbols(symbols: Sequence[str]) -> tuple[str, ...]:
 
 
 def _as_optional_float(x):
-    return None if x is None else as_float_array(x)
+    return None if x is None else finite("charges")(x)
 
 
 class MolecularGeometry(eqx.Module):
@@ -40,7 +41,7 @@ class MolecularGeometry(eqx.Module):
     """
 
     atomic_symbols: tuple[str, ...] = eqx.field(static=True, converter=_as_symbols)
-    positions: Float[Array, "n 3"] = eqx.field(converter=as_float_array)
+    positions: Float[Array, "n 3"] = eqx.field(converter=finite("positions"))
     charges: Float[Array, " n"] | None = eqx.field(default=None, converter=_as_optional_float)
 
     def __check_init__(self):

@@ -18,7 +18,8 @@ imaged: the search frame stretches the lattice vector along them to the atoms' e
 capacities; `radius_graph` (jittable with a given spec) fills them and reports overflow as
 data, computed on the device: `overflow` is True whenever the result may be incomplete for
 the spec (edges or a bin over capacity, a dense search with fewer images than the live cell
-and cutoff need, bins thinner than the cutoff), and then it must be reallocated.
+and cutoff need, bins thinner than the cutoff, a non-finite position or lattice), and then it
+must be reallocated (which raises `ValueError` for non-finite positions).
 """
 
 from __future__ import annotations
@@ -159,10 +160,11 @@ def _cell_edges(spec, wrapped_frac, wrapped, lattice, cutoff):
     bin_overflow = jnp.any(rank >= spec.bin_capacity)
 
     # Half shell: the own bin plus the lexicographically positive half of the neighbours
-    # (13 of 26 in 3D).  With >= 3 bins per periodic axis (open axes do not wrap) b + o and b - o are
-    # distinct, so every unordered pair {i, j + image} is found exactly once: from i when j's
-    # bin is at a positive offset, and within the own bin only as i < j.  Each pair is then
-    # emitted in both directions with opposite shifts, halving the candidate pass.
+    # (13 of 26 in 3D).  With >= 3 bins per periodic axis (open axes do not wrap) b + o and
+    # b - o are distinct, so every unordered pair {i, j + image} is found exactly once: from
+    # i when j's bin is at a positive offset, and within the own bin only as i < j.  Each
+    # pair is then emitted in both directions with opposite shifts, halving the candidate
+    # pass.
     half = [o for o in itertools.product((-1, 0, 1), repeat=d) if o > (0,) * d]
     offsets = jnp.asarray([(0,) * d, *half], jnp.int32)  # (1 + (3^d - 1) / 2, d)
     nb = cell_of[:, None, :] + offsets[None, :, :]
@@ -170,7 +172,9 @@ def _cell_edges(spec, wrapped_frac, wrapped, lattice, cutoff):
     inside = (nb >= 0) & (nb < grid[None, None, :])
     shift = jnp.where(periodic, jnp.floor_divide(nb, grid[None, None, :]), 0)
     nb_ok = jnp.all(periodic | inside, axis=-1)
-    nb = jnp.where(periodic, nb - shift * grid[None, None, :], jnp.clip(nb, 0, grid[None, None, :] - 1))
+    nb = jnp.where(
+        periodic, nb - shift * grid[None, None, :], jnp.clip(nb, 0, grid[None, None, :] - 1)
+    )
     nb_bin = jnp.sum(nb * strides[None, None, :], axis=-1)  # (n, n_offsets)
     shift_cart = shift.astype(wrapped.dtype) @ lattice  # (n, n_offsets, d)
     cut2 = cutoff * cutoff
@@ -231,7 +235,12 @@ def _update(spec: NeighborSpec, positions, cutoff, lattice_or_none):
         disp = disp + shifts.astype(positions.dtype) @ lattice_or_none
     disp = jnp.where(mask[:, None], disp, 0.0)
     dist = jnp.where(mask, safe_norm(disp), 0.0)
-    overflow = (n_edges > spec.capacity) | extra
+    # a non-finite position has no neighbours (comparisons with NaN are False): never a
+    # plausible complete graph
+    finite = jnp.all(jnp.isfinite(positions))
+    if lattice_or_none is not None:
+        finite = finite & jnp.all(jnp.isfinite(lattice_or_none))
+    overflow = (n_edges > spec.capacity) | extra | ~finite
     return RadiusGraph(senders, receivers, shifts, disp, dist, mask, n_edges, overflow)
 
 
@@ -245,6 +254,13 @@ def _check_inputs(positions, cutoff, cell):
         raise ValueError(f"cell must be a PeriodicCell or None, got {type(cell).__name__}")
     if cell is not None and cell.dim != positions.shape[1]:
         raise ValueError(f"cell is {cell.dim}D but positions are {positions.shape[1]}D")
+    if not is_traced(positions):
+        bad = np.flatnonzero(~np.all(np.isfinite(np.asarray(positions)), axis=1))
+        if bad.size:
+            raise ValueError(
+                f"positions must be finite: atom {int(bad[0])} is at "
+                f"{np.asarray(positions)[bad[0]].tolist()} ({bad.size} non-finite atoms)"
+            )
     return positions
 
 

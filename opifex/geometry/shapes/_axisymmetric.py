@@ -13,7 +13,6 @@ from jaxtyping import Array, Float, PRNGKeyArray
 
 from .._base import AbstractPrimitive, piece_choice
 from .._numerics import (
-    as_float_array,
     bisect_increasing,
     bisection_steps,
     orthonormal_frame,
@@ -21,7 +20,7 @@ from .._numerics import (
     safe_normalize,
     vdot,
 )
-from .._validation import check_shape, is_traced, nonzero_vector, positive
+from .._validation import check_shape, finite, is_traced, nonzero_vector, positive
 from ..sampling import bounding_box_interior
 from ._box import box_sdf
 
@@ -50,7 +49,7 @@ class Cylinder(AbstractPrimitive):
     SDF: the exact 2D box distance in (rho - radius, |h| - height/2) (Quilez, capped cylinder).
     """
 
-    center: Float[Array, "3"] = eqx.field(converter=as_float_array)
+    center: Float[Array, "3"] = eqx.field(converter=finite("center"))
     radius: Float[Array, ""] = eqx.field(converter=positive("radius"))
     height: Float[Array, ""] = eqx.field(converter=positive("height"))
     axis: Float[Array, "3"] = eqx.field(
@@ -131,7 +130,7 @@ class Torus(AbstractPrimitive):
     axis: Float[Array, "3"]
 
     def __init__(self, center, major_radius, minor_radius, axis=None):
-        self.center = as_float_array(center)
+        self.center = finite("center")(center)
         big = positive("major_radius")(major_radius)
         small = positive("minor_radius")(minor_radius)
         if is_traced(big) or is_traced(small):

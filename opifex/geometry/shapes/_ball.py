@@ -10,8 +10,8 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from .._base import AbstractPrimitive
-from .._numerics import as_float_array, safe_norm, safe_normalize
-from .._validation import check_shape, positive
+from .._numerics import safe_norm, safe_normalize
+from .._validation import check_shape, finite, positive
 
 
 def unit_ball_volume(d: int) -> float:
@@ -64,7 +64,7 @@ class Circle(AbstractBall):
     Example: `Circle(center=jnp.array([1.0, 0.5]), radius=0.8)`.
     """
 
-    center: Float[Array, "2"] = eqx.field(converter=as_float_array)
+    center: Float[Array, "2"] = eqx.field(converter=finite("center"))
     radius: Float[Array, ""] = eqx.field(converter=positive("radius"))
 
     def __check_init__(self):
@@ -75,7 +75,7 @@ class Circle(AbstractBall):
 class Sphere(AbstractBall):
     """Solid ball of radius `radius` about `center` (shape `(3,)`)."""
 
-    center: Float[Array, "3"] = eqx.field(converter=as_float_array)
+    center: Float[Array, "3"] = eqx.field(converter=finite("center"))
     radius: Float[Array, ""] = eqx.field(converter=positive("radius"))
 
     def __check_init__(self):

@@ -10,8 +10,8 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from .._base import AbstractPrimitive, piece_choice
-from .._numerics import as_float_array, safe_norm, vmax, vsum
-from .._validation import check_shape, positive
+from .._numerics import safe_norm, vmax, vsum
+from .._validation import check_shape, finite, positive
 
 
 @jax.custom_jvp
@@ -103,7 +103,7 @@ class AbstractBox(AbstractPrimitive):
 class Rectangle(AbstractBox):
     """Axis-aligned rectangle of `width` (x) and `height` (y) centred at `center`."""
 
-    center: Float[Array, "2"] = eqx.field(converter=as_float_array)
+    center: Float[Array, "2"] = eqx.field(converter=finite("center"))
     width: Float[Array, ""] = eqx.field(converter=positive("width"))
     height: Float[Array, ""] = eqx.field(converter=positive("height"))
 
@@ -120,7 +120,7 @@ class Rectangle(AbstractBox):
 class Box(AbstractBox):
     """Axis-aligned box with edge lengths `size` (shape `(3,)`) centred at `center`."""
 
-    center: Float[Array, "3"] = eqx.field(converter=as_float_array)
+    center: Float[Array, "3"] = eqx.field(converter=finite("center"))
     size: Float[Array, "3"] = eqx.field(converter=positive("size"))
 
     def __check_init__(self):

@@ -8,8 +8,8 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from .._base import AbstractPrimitive, piece_choice
-from .._numerics import as_float_array, safe_div, safe_norm, safe_normalize, vdot
-from .._validation import check_shape, positive
+from .._numerics import safe_div, safe_norm, safe_normalize, vdot
+from .._validation import check_shape, finite, positive
 from ..sampling import bounding_box_interior
 from ._ball import unit_ball_volume
 
@@ -20,8 +20,8 @@ class Capsule(AbstractPrimitive):
     SDF: distance to the segment minus the radius (Quilez, capsule / line segment), exact.
     """
 
-    start: Float[Array, " dim"] = eqx.field(converter=as_float_array)
-    end: Float[Array, " dim"] = eqx.field(converter=as_float_array)
+    start: Float[Array, " dim"] = eqx.field(converter=finite("start"))
+    end: Float[Array, " dim"] = eqx.field(converter=finite("end"))
     radius: Float[Array, ""] = eqx.field(converter=positive("radius"))
 
     def __check_init__(self):

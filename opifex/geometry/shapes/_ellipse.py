@@ -8,8 +8,8 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from .._base import AbstractPrimitive
-from .._numerics import as_float_array, bisect_increasing, bisection_steps, safe_norm, vdot
-from .._validation import check_shape, positive
+from .._numerics import bisect_increasing, bisection_steps, safe_norm, vdot
+from .._validation import check_shape, finite, positive
 
 _TABLE_SIZE = 4097  # arc-length table for uniform boundary sampling
 
@@ -42,7 +42,7 @@ class Ellipse(AbstractPrimitive):
     exact too.
     """
 
-    center: Float[Array, "2"] = eqx.field(converter=as_float_array)
+    center: Float[Array, "2"] = eqx.field(converter=finite("center"))
     semi_axes: Float[Array, "2"] = eqx.field(converter=positive("semi_axes"))
 
     def __check_init__(self):

@@ -9,8 +9,8 @@ import numpy as np
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from .._base import AbstractPrimitive, piece_choice
-from .._numerics import _UNROLL, as_float_array, safe_div, safe_norm, safe_normalize, vsum
-from .._validation import is_traced
+from .._numerics import _UNROLL, safe_div, safe_norm, safe_normalize, vsum
+from .._validation import finite, is_traced
 from ..sampling import bounding_box_interior
 
 # Static error bound of the float64 orientation determinant (Shewchuk, "Adaptive precision
@@ -182,7 +182,7 @@ class Polygon(AbstractPrimitive):
     check.
     """
 
-    vertices: Float[Array, "n 2"] = eqx.field(converter=as_float_array)
+    vertices: Float[Array, "n 2"] = eqx.field(converter=finite("vertices"))
 
     def __check_init__(self):
         shape = jnp.shape(self.vertices)
