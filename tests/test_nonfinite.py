@@ -126,3 +126,70 @@ def test_radius_graph_refuses_nonfinite_positions():
         g = jax.jit(lambda p, spec=spec, c=c: radius_graph(p, 1.2, cell=c, spec=spec))
         assert not bool(g(jnp.asarray(x)).overflow)
         assert bool(g(jnp.asarray(y)).overflow)  # under jit: reported, never a quiet graph
+
+
+@pytest.mark.parametrize(
+    ("build", "message"),
+    [
+        (lambda: Circle(center=jnp.array([np.nan, 0.0]), radius=1.0), "center must be finite"),
+        (lambda: Circle(center=jnp.zeros(2), radius=np.inf), "radius must be positive and fin"),
+        (lambda: Circle(center=jnp.zeros(2), radius=True), "radius must be a real number"),
+        (lambda: Sphere(center=jnp.array([0.0, 1j, 0.0]), radius=1.0), "center must be real"),
+        (lambda: Box(center=jnp.zeros(3), size=jnp.array([1.0, np.inf, 1.0])), "size must be"),
+        (lambda: Capsule(jnp.zeros(3), jnp.array([np.inf, 0, 0]), 0.3), "end must be finite"),
+        (lambda: Polygon(jnp.array([[0.0, 0.0], [np.nan, 0.0], [1.0, 1.0]])), "vertices must"),
+        (lambda: Posed(Circle(jnp.zeros(2), 1.0), 0.0, jnp.array([np.inf, 0.0])), "translation"),
+        (lambda: Scaled(Circle(jnp.zeros(2), 1.0), np.inf), "factor must be positive and fin"),
+        (lambda: SmoothUnion(CASES["circle"], CASES["rectangle"], np.nan), "k must be"),
+        (lambda: Torus(jnp.zeros(3), np.inf, 0.5), "major_radius must be positive"),
+        (lambda: BallUnion(jnp.array([[0.0, np.nan, 0.0]]), jnp.array([1.0])), "centers must"),
+    ],
+)
+def test_nonfinite_parameters_raise_at_construction(build, message):
+    with pytest.raises(ValueError, match=message):
+        build()
+
+
+def test_nonfinite_traced_parameters_fail_at_run_time():
+    @jax.jit
+    def dist(r):
+        return Circle(center=jnp.array([0.0, r]), radius=1.0).distance(jnp.zeros(2))
+
+    assert float(dist(0.5)) == pytest.approx(-0.5)
+    with pytest.raises(Exception, match="center must be finite"):
+        dist(jnp.nan).block_until_ready()
+
+
+@pytest.mark.parametrize(
+    ("build", "message"),
+    [
+        ("LennardJones(epsilon=np.nan)", "epsilon must be finite"),
+        ("LennardJones(sigma=np.inf)", "sigma must be positive"),
+        ("Morse(D_e=1.0, a=1.0, r_e=-1.0)", "r_e must be positive"),
+        ("Morse(D_e=np.inf, a=1.0, r_e=1.0)", "D_e must be finite"),
+        ("HarmonicBonds(jnp.array([[0, 1]]), np.nan, 1.0)", "k must be finite"),
+        ("HarmonicBonds(jnp.array([[0, 1]]), 1.0, -1.0)", "r0 must be non-negative"),
+        ("Coulomb(jnp.array([1.0, np.nan]), cutoff=2.0)", "charges must be finite"),
+    ],
+)
+def test_energy_parameters_must_be_finite(build, message):
+    from fitting.energies import Coulomb, HarmonicBonds, LennardJones, Morse  # noqa: F401
+
+    with pytest.raises(ValueError, match=message):
+        eval(build)
+
+
+def test_molecule_and_neighbour_arguments_must_be_finite():
+    from opifex.geometry import MolecularGeometry
+    from opifex.geometry.molecular import allocate_radius_graph
+
+    with pytest.raises(ValueError, match="positions must be finite"):
+        MolecularGeometry(("H", "H"), jnp.array([[0.0, 0.0, 0.0], [np.nan, 0.0, 0.0]]))
+    with pytest.raises(ValueError, match="charges must be finite"):
+        MolecularGeometry(("H",), jnp.zeros((1, 3)), jnp.array([np.inf]))
+    x = np.random.default_rng(0).uniform(size=(10, 3))
+    for bad in (0.0, -1.0, np.inf, np.nan, True):
+        with pytest.raises(ValueError, match="capacity_factor must be"):
+            allocate_radius_graph(x, 0.5, capacity_factor=bad)
+    with pytest.raises(ValueError, match="cutoff must be positive and finite"):
+        allocate_radius_graph(x, np.inf)

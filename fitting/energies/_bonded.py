@@ -12,7 +12,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
-from opifex.geometry._numerics import as_float_array, safe_norm, vdot
+from opifex.geometry._numerics import safe_norm, vdot
+from opifex.geometry._validation import finite, non_negative
 
 from ._base import AbstractEnergy, check_call, check_indices, nan_unless_finite
 
@@ -59,8 +60,8 @@ class HarmonicBonds(AbstractEnergy):
     """
 
     pairs: Int[Array, "m 2"] = eqx.field(converter=_index_array("pairs", 2))
-    k: Float[Array, "..."] = eqx.field(converter=as_float_array)
-    r0: Float[Array, "..."] = eqx.field(converter=as_float_array)
+    k: Float[Array, "..."] = eqx.field(converter=finite("k"))
+    r0: Float[Array, "..."] = eqx.field(converter=non_negative("r0"))
 
     def __check_init__(self):
         m = self.pairs.shape[0]
@@ -125,8 +126,8 @@ class HarmonicAngles(AbstractEnergy):
     """
 
     triples: Int[Array, "m 3"] = eqx.field(converter=_index_array("triples", 3))
-    k: Float[Array, "..."] = eqx.field(converter=as_float_array)
-    theta0: Float[Array, "..."] = eqx.field(converter=as_float_array)
+    k: Float[Array, "..."] = eqx.field(converter=finite("k"))
+    theta0: Float[Array, "..."] = eqx.field(converter=finite("theta0"))
 
     def __check_init__(self):
         m = self.triples.shape[0]

@@ -38,6 +38,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from opifex.geometry._numerics import as_float_array, safe_norm
+from opifex.geometry._validation import finite
 from opifex.geometry.molecular import NeighborSpec, PeriodicCell, RadiusGraph, radius_graph
 
 from ._base import AbstractEnergy, check_call, check_cutoff, nan_unless_finite
@@ -150,8 +151,8 @@ class GNOEnergy(AbstractEnergy):
         leaves, treedef = jax.tree_util.tree_flatten(state)
         self.params = tuple(leaves)
         self.graphdef, self.treedef = graphdef, treedef
-        self.energy_scale = as_float_array(energy_scale)
-        self.energy_shift = as_float_array(energy_shift)
+        self.energy_scale = finite("energy_scale")(energy_scale)
+        self.energy_shift = finite("energy_shift")(energy_shift)
         if self.energy_scale.shape != () or self.energy_shift.shape != ():
             raise ValueError("energy_scale and energy_shift must be scalars")
         self.species = species

@@ -32,8 +32,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from opifex.geometry._numerics import as_float_array, safe_norm, safe_sqrt
-from opifex.geometry._validation import check_shape, is_traced, positive
+from opifex.geometry._numerics import safe_norm, safe_sqrt
+from opifex.geometry._validation import check_shape, finite, is_traced, positive
 
 from ._base import AbstractEnergy, check_call, check_cutoff, nan_unless_finite
 
@@ -134,7 +134,7 @@ class LennardJones(AbstractPairEnergy):
             systems only).
     """
 
-    epsilon: Float[Array, ""] = eqx.field(default=1.0, converter=as_float_array)
+    epsilon: Float[Array, ""] = eqx.field(default=1.0, converter=finite("epsilon"))
     sigma: Float[Array, ""] = eqx.field(default=1.0, converter=positive("sigma"))
     cutoff: float | None = eqx.field(default=None, static=True, converter=check_cutoff)
 
@@ -172,9 +172,9 @@ class Morse(AbstractPairEnergy):
         cutoff: static interaction range, or None (open systems only).
     """
 
-    D_e: Float[Array, ""] = eqx.field(converter=as_float_array)
+    D_e: Float[Array, ""] = eqx.field(converter=finite("D_e"))
     a: Float[Array, ""] = eqx.field(converter=positive("a"))
-    r_e: Float[Array, ""] = eqx.field(converter=as_float_array)
+    r_e: Float[Array, ""] = eqx.field(converter=positive("r_e"))
     cutoff: float | None = eqx.field(default=None, static=True, converter=check_cutoff)
 
     def __check_init__(self):
@@ -219,7 +219,7 @@ class Coulomb(AbstractPairEnergy):
         coulomb_constant: k, > 0 (scalar).
     """
 
-    charges: Float[Array, " n"] = eqx.field(converter=as_float_array)
+    charges: Float[Array, " n"] = eqx.field(converter=finite("charges"))
     cutoff: float | None = eqx.field(static=True, converter=check_cutoff)
     coulomb_constant: Float[Array, ""] = eqx.field(
         default=COULOMB_CONSTANT_EV_ANGSTROM, converter=positive("coulomb_constant")

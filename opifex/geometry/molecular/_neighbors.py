@@ -27,6 +27,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+import numbers
 from typing import NamedTuple
 
 import equinox as eqx
@@ -280,8 +281,13 @@ def allocate_radius_graph(
     """
     positions = _check_inputs(positions, cutoff, cell)
     cutoff = float(cutoff)
-    if not cutoff > 0:
-        raise ValueError(f"cutoff must be positive, got {cutoff}")
+    if not (cutoff > 0 and math.isfinite(cutoff)):
+        raise ValueError(f"cutoff must be positive and finite, got {cutoff}")
+    factor_ok = isinstance(capacity_factor, numbers.Real) and not isinstance(capacity_factor, bool)
+    if not (factor_ok and 0 < capacity_factor < math.inf):
+        raise ValueError(
+            f"capacity_factor must be a positive finite number, got {capacity_factor!r}"
+        )
     if method not in ("auto", "dense", "cells"):
         raise ValueError(f"method must be 'auto', 'dense' or 'cells', got {method!r}")
     n, d = positions.shape
