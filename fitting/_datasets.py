@@ -27,8 +27,8 @@ import scipy.spatial
 from jaxtyping import Array, ArrayLike, Float, Int, PRNGKeyArray
 
 from opifex.geometry import AbstractGeometry, Circle, Rectangle, difference
-from opifex.geometry._numerics import as_float_array, safe_norm
-from opifex.geometry._validation import check_int
+from opifex.geometry._numerics import safe_norm
+from opifex.geometry._validation import check_int, finite
 from opifex.geometry.mesh import geometry_grid
 from opifex.geometry.molecular import NeighborSpec
 from opifex.geometry.molecular._neighbors import DENSE_MAX_ATOMS
@@ -101,8 +101,9 @@ class EnergyDataset(eqx.Module):
     spec: NeighborSpec = eqx.field(static=True)
 
     def __init__(self, positions, energies, forces, cutoff: float, spec=None):
-        positions, energies = as_float_array(positions), as_float_array(energies)
-        forces = as_float_array(forces)
+        # a NaN label would train to NaN (or be averaged away by a masked loss) silently
+        positions, energies = finite("positions")(positions), finite("energies")(energies)
+        forces = finite("forces")(forces)
         if positions.ndim != 3 or positions.shape[2] not in (2, 3) or positions.shape[1] < 1:
             raise ValueError(
                 "positions must have shape (b, n, 3) or (b, n, 2) (samples, atoms, coordinates), "

@@ -193,3 +193,16 @@ def test_molecule_and_neighbour_arguments_must_be_finite():
             allocate_radius_graph(x, 0.5, capacity_factor=bad)
     with pytest.raises(ValueError, match="cutoff must be positive and finite"):
         allocate_radius_graph(x, np.inf)
+
+
+def test_energy_dataset_refuses_nonfinite_labels():
+    from fitting import EnergyDataset
+
+    x = np.random.default_rng(0).uniform(size=(2, 4, 3)) * 3
+    f = np.zeros((2, 4, 3))
+    EnergyDataset(x, np.array([1.0, 2.0]), f, cutoff=1.5)
+    with pytest.raises(ValueError, match="energies must be finite"):
+        EnergyDataset(x, np.array([1.0, np.nan]), f, cutoff=1.5)
+    f[1, 2, 0] = np.inf
+    with pytest.raises(ValueError, match="forces must be finite"):
+        EnergyDataset(x, np.array([1.0, 2.0]), f, cutoff=1.5)
