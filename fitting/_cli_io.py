@@ -108,6 +108,8 @@ def read_config(path: str | os.PathLike, what: str) -> dict:
             data = json.loads(text)
         except json.JSONDecodeError as err:
             raise CliError(f"{path}:{err.lineno}: invalid JSON: {err.msg}") from None
+        except RecursionError:
+            raise CliError(f"{path}: invalid {what}: nested deeper than Python can parse") from None
     else:
         try:
             import yaml
@@ -117,7 +119,9 @@ def read_config(path: str | os.PathLike, what: str) -> dict:
                 "or give the file as JSON"
             ) from None
         try:
-            data = yaml.safe_load(text)
+            data = yaml.load(text, Loader=_loader(yaml))  # a SafeLoader without aliases
+        except RecursionError:
+            raise CliError(f"{path}: invalid {what}: nested deeper than Python can parse") from None
         except yaml.YAMLError as err:
             mark = getattr(err, "problem_mark", None)
             where = f":{mark.line + 1}" if mark is not None else ""
@@ -125,7 +129,47 @@ def read_config(path: str | os.PathLike, what: str) -> dict:
             raise CliError(f"{path}{where}: invalid YAML: {problem}") from None
     if not isinstance(data, dict):
         raise CliError(f"{path}: expected a mapping at the top level, got {_kind(data)}")
+    _check_size(data, path, what)
     return data
+
+
+# limits on an untrusted config: far above any real model or training config
+MAX_DEPTH = 64
+MAX_NODES = 100_000
+
+
+def _check_size(data: Any, path: Path, what: str) -> None:
+    """Refuse a parsed config nested deeper than MAX_DEPTH or with more than MAX_NODES
+    values (an iterative walk: no recursion to exhaust)."""
+    stack, nodes = [(data, 1)], 0
+    while stack:
+        node, depth = stack.pop()
+        nodes += 1
+        if depth > MAX_DEPTH:
+            raise CliError(f"{path}: invalid {what}: nested deeper than {MAX_DEPTH} levels")
+        if nodes > MAX_NODES:
+            raise CliError(f"{path}: invalid {what}: more than {MAX_NODES} values")
+        if isinstance(node, dict):
+            stack.extend((v, depth + 1) for v in node.values())
+            nodes += len(node)  # the keys
+        elif isinstance(node, list):
+            stack.extend((v, depth + 1) for v in node)
+
+
+def _loader(yaml):
+    """yaml.SafeLoader that refuses aliases (`*name`): a few hundred bytes of nested aliases
+    expand to billions of nodes (the 'billion laughs'), and a model file never needs them."""
+
+    class NoAliasLoader(yaml.SafeLoader):
+        def compose_node(self, parent, index):
+            if self.check_event(yaml.AliasEvent):
+                event = self.peek_event()
+                raise yaml.composer.ComposerError(
+                    None, None, f"aliases (*{event.anchor}) are not accepted", event.start_mark
+                )
+            return super().compose_node(parent, index)
+
+    return NoAliasLoader
 
 
 def _kind(x: Any) -> str:
