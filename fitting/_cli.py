@@ -250,7 +250,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", default=None, help="checkpoint/output folder (overrides checkpoint_dir)"
     )
     tr.add_argument(
-        "--resume", action="store_true", help="continue from OUT/last.ckpt (same config)"
+        "--resume",
+        action="store_true",
+        help="continue from OUT/last.ckpt; refused if the config differs from OUT/config.json",
+    )
+    tr.add_argument(
+        "--resume-changed",
+        action="store_true",
+        help="with --resume: continue even though the config changed (recorded in "
+        "train_report.json as resumed_with_changes)",
     )
     tr.add_argument("--quiet", action="store_true", help="no per-epoch progress line on stderr")
     return parser

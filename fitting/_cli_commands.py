@@ -9,6 +9,7 @@ status (0 when the solver succeeded, 1 when it ran but did not converge).
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import time
 from pathlib import Path
@@ -468,6 +469,47 @@ def build_training(cfg: dict):
     return data, operator, loss
 
 
+def _flat(tree: Any, prefix: str = "") -> dict[str, Any]:
+    """{"a.b": leaf} for a nested dict (lists are leaves)."""
+    if not isinstance(tree, dict):
+        return {prefix: tree}
+    out: dict[str, Any] = {}
+    for k, v in tree.items():
+        out.update(_flat(v, f"{prefix}.{k}" if prefix else str(k)))
+    return out
+
+
+def _resume_changes(args: argparse.Namespace, out: Path, cfg: dict) -> list[str]:
+    """The config keys that differ from the run being resumed (OUT/config.json).
+
+    A checkpoint continued under another configuration would mix two runs in one history
+    (another dataset seed trains on other data; other epochs change the schedule), so
+    `--resume` refuses it unless `--resume-changed` says so explicitly.
+    """
+    saved_path = out / "config.json"
+    if not args.resume or not (out / "last.ckpt").exists() or not saved_path.exists():
+        if getattr(args, "resume_changed", False) and not args.resume:
+            raise CliError("--resume-changed: only meaningful with --resume")
+        return []
+    try:
+        saved = json.loads(saved_path.read_text())
+    except (OSError, ValueError) as err:
+        raise CliError(f"{saved_path}: cannot read the saved config to resume: {err}") from None
+    before, now = _flat(saved), _flat(json.loads(json.dumps(cfg)))
+    changed = sorted(k for k in before.keys() | now.keys() if before.get(k) != now.get(k))
+    changed = [k for k in changed if k != "checkpoint_dir"]  # --out may move the folder
+    if changed and not args.resume_changed:
+        shown = ", ".join(
+            f"{k} ({before.get(k, 'unset')!r} -> {now.get(k, 'unset')!r})" for k in changed[:6]
+        )
+        more = f" and {len(changed) - 6} more" if len(changed) > 6 else ""
+        raise CliError(
+            f"{saved_path}: cannot resume, the config changed: {shown}{more}; pass "
+            "--resume-changed to continue anyway, or train into a new --out"
+        )
+    return changed
+
+
 def run_train(args: argparse.Namespace) -> int:
     """`opifex-fit train CONFIG`: train a graph operator, write checkpoints and history."""
     import optax
@@ -490,7 +532,10 @@ def run_train(args: argparse.Namespace) -> int:
         )
     steps = t["epochs"] * (len(train_set) // t["batch_size"])
     optimizer = optax.adam(optax.cosine_decay_schedule(t["learning_rate"], steps, alpha=0.01))
-    write_json(out / "config.json", cfg)  # what produced the checkpoints, beside them
+    changes = _resume_changes(args, out, cfg)
+    resuming = args.resume and (out / "last.ckpt").exists()
+    if not resuming:  # what produced the checkpoints, beside them
+        write_json(out / "config.json", cfg)
     progress(f"training on {len(train_set)} samples, validating on {len(val)}")
     started = time.perf_counter()
     try:
@@ -527,6 +572,9 @@ def run_train(args: argparse.Namespace) -> int:
         "best_checkpoint": str(result.best_checkpoint),
         "last_checkpoint": str(result.last_checkpoint),
     }
+    if changes:  # the checkpoint accepted the changed config: it describes the run now
+        report["resumed_with_changes"] = changes
+        write_json(out / "config.json", cfg)
     if loss == "energy_forces":
         trivial = float(jnp.sqrt(jnp.mean(val.forces**2)))  # the F = 0 predictor
         rmse = h["val_force_rmse"][result.best_epoch]

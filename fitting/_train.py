@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 import json
 import math
 import sys
@@ -469,6 +470,7 @@ def train_operator(
         "key": np.asarray(key).tolist(),
         "default_optimizer": default_optimizer,
         "epochs": epochs,
+        "data": _fingerprint(train_data, val_data),
     }
     state = {"epoch": 0, "history": {}, "best_loss": math.inf, "best_epoch": -1, "bad": 0}
     best_params, finished = params, None
@@ -566,12 +568,28 @@ def _best_header(epoch: int, loss: float) -> dict:
     return {"format": _FORMAT, "kind": "best", "epoch": epoch, "loss": loss}
 
 
+def _fingerprint(*datasets) -> str:
+    """SHA-256 of the datasets' arrays (dtype, shape and bytes): a resumed run must see the
+    same samples, not only as many."""
+    digest = hashlib.sha256()
+    for leaf in jax.tree.leaves([d for d in datasets if d is not None]):
+        arr = np.ascontiguousarray(np.asarray(leaf))
+        digest.update(f"{arr.dtype.str}{arr.shape}".encode())
+        digest.update(arr.tobytes())
+    return digest.hexdigest()
+
+
 def _check_resume(saved: dict, now: dict, path: Path) -> None:
     for k in ("n_train", "n_val", "batch_size", "key", "default_optimizer"):
         if saved.get(k) != now[k]:
             raise ValueError(
                 f"{path}: cannot resume, {k} was {saved.get(k)!r} and is now {now[k]!r}"
             )
+    if "data" in saved and saved["data"] != now["data"]:  # (checkpoints before it: unchecked)
+        raise ValueError(
+            f"{path}: cannot resume, the training or validation data differ from the saved "
+            "run's (same sizes, other values)"
+        )
     if now["default_optimizer"] and saved.get("epochs") != now["epochs"]:
         raise ValueError(
             f"{path}: cannot resume with epochs={now['epochs']} (was {saved.get('epochs')}): "

@@ -499,6 +499,26 @@ def test_train_writes_checkpoints_and_resumes(tmp_path, capsys):
     )
     assert json.loads((out / "history.json").read_text()) == history
     capsys.readouterr()
+    # a changed config is not resumed silently: one line naming the changed keys, and the
+    # saved config.json stays the one that produced the checkpoints
+    changed = json.loads(json.dumps(config))
+    changed["dataset"]["seed"] = 2
+    changed["training"]["epochs"] = 5
+    (tmp_path / "changed.json").write_text(json.dumps(changed))
+    args = ["train", str(tmp_path / "changed.json"), "--out", str(out), "--quiet", "--resume"]
+    assert main(args) == 2
+    _one_error_line(capsys, "config.json", "dataset.seed (1 -> 2), training.epochs (3 -> 5)")
+    assert json.loads((out / "config.json").read_text()) == saved
+    assert json.loads((out / "history.json").read_text()) == history
+    # explicitly allowed: the seed changes the data, which the checkpoint also refuses
+    assert main([*args, "--resume-changed"]) == 2
+    _one_error_line(capsys, "changed.json", "training or validation data differ")
+    changed["dataset"]["seed"] = 1
+    (tmp_path / "changed.json").write_text(json.dumps(changed))
+    assert main([*args, "--resume-changed"]) == 0
+    report = json.loads((out / "train_report.json").read_text())
+    assert report["resumed_with_changes"] == ["training.epochs"] and report["epochs_run"] == 5
+    capsys.readouterr()
 
     for bad, expected in [
         ({"dataset": {"kind": "water"}}, "dataset.kind: unknown dataset 'water'"),
