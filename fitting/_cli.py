@@ -13,6 +13,7 @@ not converge exits with status 1.  Computation is in float64 unless ``--float32`
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from collections.abc import Sequence
@@ -273,7 +274,12 @@ def _check_positive(args: argparse.Namespace) -> None:
         value = getattr(args, name, None)
         if value is not None and value < 1:
             raise CliError(f"--{name.replace('_', '-')}: expected a positive integer, got {value}")
-    for name in ("fmax", "loss_scale", "sigma", "morse_a"):
+    for name, value in sorted(vars(args).items()):  # every float option, and float lists
+        values = value if isinstance(value, list) else [value]
+        if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+            shown = " ".join(map(str, values))
+            raise CliError(f"--{name.replace('_', '-')}: expected finite numbers, got {shown}")
+    for name in ("fmax", "loss_scale", "sigma", "morse_a", "morse_re", "cutoff", "inside_sphere"):
         value = getattr(args, name, None)
         if value is not None and not value > 0:
             raise CliError(f"--{name.replace('_', '-')}: expected a positive number, got {value}")

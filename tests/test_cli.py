@@ -459,6 +459,16 @@ def test_relax_inside_sphere_and_errors(tmp_path, capsys):
     _one_error_line(capsys, "none.xyz: structure file not found")
     assert main(["relax", str(tmp_path / "ico.xyz"), "--fmax", "-1"]) == 2
     _one_error_line(capsys, "--fmax: expected a positive number")
+    # non-finite and impossible option values: one line naming the option, nothing written
+    for extra, expected in [
+        (["--inside-sphere", "3", "--sphere-center", "nan", "0", "0"], "--sphere-center: exp"),
+        (["--energy", "morse", "--morse-re", "-1"], "--morse-re: expected a positive number"),
+        (["--cutoff", "inf"], "--cutoff: expected finite numbers, got inf"),
+        (["--fmax", "nan"], "--fmax: expected finite numbers"),
+    ]:
+        args = ["relax", str(tmp_path / "ico.xyz"), "--out", str(tmp_path / "x"), *extra]
+        assert main(args) == 2
+        _one_error_line(capsys, expected)
     assert not (tmp_path / "x").exists()
 
 
