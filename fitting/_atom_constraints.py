@@ -22,14 +22,16 @@ centre of mass.
 | `FixAtoms(indices)` | x_a = x_a(start) | restore (exact) |
 | `FixCenterOfMass()` | sum m x = sum m x(start) | closed form (linear) |
 | `FixBondLengths(pairs, lengths)` | abs(x_j - x_i) = L | Gauss-Newton on the bond manifold |
-| `KeepInside(geometry, margin)` | d(x_a) <= -margin | x <- x - max(d + margin, 0) n |
-| `KeepOutside(geometry, margin)` | d(x_a) >= margin | x <- x + max(margin - d, 0) n |
+| `KeepInside(geometry, margin)` | d(x_a) <= -margin | per-atom QP over the active faces |
+| `KeepOutside(geometry, margin)` | d(x_a) >= margin | (box: clipping; see `AbstractWall`) |
 | `MinimumDistance(distance)` | abs(x_a - x_b) >= d_min | push violating pairs apart |
 """
 
 from __future__ import annotations
 
 import abc
+import itertools
+from collections.abc import Callable
 from typing import ClassVar, NamedTuple
 
 import equinox as eqx
@@ -38,15 +40,27 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from opifex.geometry import AbstractGeometry
+from opifex.geometry import (
+    AbstractGeometry,
+    BallUnion,
+    Cylinder,
+    Difference,
+    Intersection,
+    Posed,
+    Scaled,
+    Tagged,
+    Union,
+)
 from opifex.geometry._numerics import as_float_array, eps, safe_norm, safe_normalize, vdot
 from opifex.geometry.molecular import PeriodicCell
+from opifex.geometry.shapes import AbstractBox
+from opifex.geometry.shapes._axisymmetric import _axial_radial
 
 from .energies._base import check_indices
 
 # iteration budgets of the nonlinear projections (each stops early once converged)
 _BOND_NEWTON_STEPS = 20
-_WALL_STEPS = 8
+_WALL_STEPS = 32  # sequential-QP steps of a wall's position projection (stops once converged)
 _PAIR_STEPS = 50
 _PAIR_FORCE_STEPS = 500  # dual steps of MinimumDistance's force projection (a cap)
 
@@ -157,6 +171,16 @@ class AbstractAtomConstraint(eqx.Module):
         """
         del f
         return self.project_forces(x, v, ctx)
+
+    def active_signature(
+        self, x: Float[Array, "n d"], f: Float[Array, "n d"], ctx: AtomContext
+    ) -> Array:
+        """(n,) uint32 codes of the inequalities that bind each atom at `x` under the
+        unprojected forces f (equal codes: the same binding set), which
+        `LBFGS(restart_on_active_change=True)` watches.  Zero for constraints without an
+        active set."""
+        del f, ctx
+        return jnp.zeros(x.shape[0], jnp.uint32)
 
 
 class FixAtoms(AbstractAtomConstraint):
@@ -336,16 +360,236 @@ def FixBondLength(i: int, j: int, length: float | None = None) -> FixBondLengths
     return FixBondLengths([[i, j]], None if length is None else [length])
 
 
+# ---------------------------------------------------------------- walls
+
+
+# A wall's feasible set, per atom, is a finite union of intersections ("clauses") of smooth
+# pieces {h_j(p) <= 0}: disjunctive normal form over the tree's leaves, built once at trace
+# time by `_wall_program`.  Past this many clauses a subtree is kept as one piece (its SDF).
+_MAX_CLAUSES = 64
+_PUSH = 1.0  # binding walls: a step's component into them, relative to its face part
+
+
+class _WallProgram(NamedTuple):
+    """A wall's set as pieces (see `_wall_program`); everything but `pieces` is static."""
+
+    pieces: Callable  # (p (d,), margin) -> (k,) values h_j
+    clauses: tuple[tuple[int, ...], ...]
+    size: int  # k
+    orthogonal: bool  # one clause whose pieces have orthogonal normals wherever all are defined
+
+
+def _wall_program(geometry: AbstractGeometry, sign: float) -> _WallProgram:
+    """The pieces of {sign d(p) + margin <= 0}, d the geometry's SDF.
+
+    `pieces(p, margin)` returns the (k,) values h_j at one point p (length units, unit
+    gradient on the boundary); the feasible set is the union over `clauses` (tuples of piece
+    indices) of the intersection of {h_j <= 0} over the clause.  The recursion follows the
+    tree's set logic (the margin moves down to the leaves because min and max commute with
+    adding a constant, and a scaling by s divides it by s):
+
+    - a sharp union is a min of SDFs: inside it (sign +1) a union of clauses, outside it
+      (sign -1) an intersection; an intersection (max) the other way round; a difference
+      max(a, -b) is a with the same sign and b with the opposite one (De Morgan);
+    - inside a box (sign +1, margin >= 0) the set {box_sdf <= -margin} is the intersection of
+      the slabs {q_i + margin <= 0}, q = |p - c| - h (the box's SDF is max_i q_i there), one
+      piece per axis; a capped cylinder is the same in (rho - radius, |h| - height / 2);
+    - outside a `BallUnion` the balls' exteriors are intersected, inside them united;
+    - any other geometry (smooth primitives, the outside of a box, smooth blends, ...) is one
+      piece sign d + margin, exact where d's level set is smooth: the outside of a box with a
+      margin is a rounded box, smooth; with margin 0 its edges are reflex (see `KeepOutside`).
+
+    A box's pieces (and a cylinder's) have orthogonal normals, rigid motions and scalings
+    keep them so, and then every QP separates by piece (`_nearest`'s closed form).
+    """
+
+    def single(g):
+        return _WallProgram(lambda p, m: (sign * g._sdf(p) + m)[None], ((0,),), 1, True)
+
+    if isinstance(geometry, Tagged):
+        return _wall_program(geometry.shape, sign)
+    if isinstance(geometry, Posed):
+        inner = _wall_program(geometry.shape, sign)
+        return inner._replace(pieces=lambda p, m: inner.pieces(geometry._to_local(p), m))
+    if isinstance(geometry, Scaled):
+        inner = _wall_program(geometry.shape, sign)
+        s = geometry.factor
+        return inner._replace(pieces=lambda p, m: s * inner.pieces(p / s, m / s))
+    if isinstance(geometry, Union | Intersection | Difference):
+        a = _wall_program(geometry.a, sign)
+        b = _wall_program(geometry.b, -sign if isinstance(geometry, Difference) else sign)
+        cb = tuple(tuple(j + a.size for j in c) for c in b.clauses)
+        if isinstance(geometry, Union) == (sign < 0):  # an intersection of the two sets
+            clauses = tuple(ca + c for ca in a.clauses for c in cb)
+        else:
+            clauses = a.clauses + cb
+        if len(clauses) > _MAX_CLAUSES:
+            return single(geometry)
+
+        def both(p, m):
+            return jnp.concatenate([a.pieces(p, m), b.pieces(p, m)])
+
+        return _WallProgram(both, clauses, a.size + b.size, False)
+    if isinstance(geometry, AbstractBox) and sign > 0:
+        d = geometry.dim
+
+        def faces(p, m):
+            # |q_i| - h_i: the nearer of the two faces normal to axis i (the other one is
+            # 2 (h_i - margin) away from the set; the kink at q_i = 0 is as far inside)
+            return jnp.abs(p - geometry.center) - geometry.half_size + m
+
+        return _WallProgram(faces, (tuple(range(d)),), d, True)
+    if isinstance(geometry, Cylinder) and sign > 0:
+
+        def wall_and_caps(p, m):
+            h, rho = _axial_radial(p, geometry.center, geometry.unit_axis)
+            return jnp.stack([rho - geometry.radius + m, jnp.abs(h) - geometry.height / 2 + m])
+
+        return _WallProgram(wall_and_caps, ((0, 1),), 2, True)
+    if isinstance(geometry, BallUnion):
+        n = geometry.centers.shape[0]
+
+        def balls(p, m):
+            d = safe_norm(p[None, :] - geometry.centers) - geometry._radii()
+            return sign * d + m
+
+        if sign < 0:
+            return _WallProgram(balls, (tuple(range(n)),), n, n == 1)
+        if n <= _MAX_CLAUSES:
+            return _WallProgram(balls, tuple((i,) for i in range(n)), n, n == 1)
+    return single(geometry)
+
+
+def _subsets(a: int) -> np.ndarray:
+    """(2^a, a) every subset of a rows as a mask, smallest first."""
+    rows = sorted(itertools.product((False, True), repeat=a), key=sum)
+    return np.asarray(rows, bool).reshape(-1, a)
+
+
+def _cross(u, v):
+    return jnp.stack(
+        [
+            u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1],
+            u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2],
+            u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0],
+        ],
+        axis=-1,
+    )
+
+
+def _masked_solve(gram, r, s):
+    """Solve G_S lam = r_S on the rows `s` of the (a, a) Gram matrix of unit normals, a <= 3
+    (lam = 0 elsewhere), and whether those normals are linearly independent.
+
+    The inverse in closed form (the adjugate: for a = 3 the cross products of G's columns
+    over det G), elementwise operations that XLA fuses over atoms and subsets (a batched
+    LAPACK solve or `pinv` of these tiny matrices ran 10-40x slower, measured on 20 atoms).
+    det G_S is the squared volume spanned by the normals, so a dependent set shows as
+    det <= 1000 eps; it is reported, not solved (`_nearest` never needs one).
+    """
+    a = gram.shape[-1]
+    eye = np.eye(a, dtype=bool)
+    g = jnp.where(s[:, None] & s[None, :], gram, jnp.where(eye, 1.0, 0.0))
+    r = jnp.where(s, r, 0.0)
+    if a == 1:
+        det, inv = g[0, 0], jnp.ones((1, 1), g.dtype)
+    elif a == 2:
+        det = g[0, 0] * g[1, 1] - g[0, 1] * g[1, 0]
+        inv = jnp.stack([jnp.stack([g[1, 1], -g[0, 1]]), jnp.stack([-g[1, 0], g[0, 0]])])
+    elif a == 3:
+        inv = jnp.stack([_cross(g[1], g[2]), _cross(g[2], g[0]), _cross(g[0], g[1])])
+        det = jnp.sum(g[0] * inv[0])
+    else:  # pragma: no cover - a <= dim <= 3
+        raise ValueError(f"at most 3 active pieces per atom, got {a}")
+    independent = det > 1000 * eps(gram.dtype)
+    lam = (inv @ r) / jnp.where(independent, det, 1.0)
+    return jnp.where(s & independent, lam, 0.0), independent
+
+
+def _nearest(w0, normals, b, rows, equal, tol, orthogonal: bool = False):
+    """The point of {w : n_j . w <= b_j (j in rows), n_j . w = b_j (j in equal)} nearest to
+    w0, for one atom: a QP with at most a few constraints in `dim` unknowns.
+
+    Every subset S of the rows with independent normals is tried as the active set:
+    w = w0 - N_S^T lam with N_S N_S^T lam = N_S w0 - b_S, the projection of w0 onto the
+    affine set {N_S w = b_S}.  The answer is the candidate nearest to w0 among those feasible
+    for all rows (within `tol`): the optimum w* is feasible and is the candidate of any
+    maximal independent subset of its active set (KKT: w0 - w* lies in the span of the
+    active normals), and every feasible candidate is no nearer.  That is the exact QP
+    solution, with no sign test on multipliers and no iteration: 2^a small solves,
+    a <= dim (the enumeration form of an active-set method, Nocedal & Wright, *Numerical
+    Optimization*, 2nd ed., sec. 16.5).
+
+    With one row, or rows whose normals are orthonormal (`orthogonal`, static: a box's faces),
+    the QP separates: lam_j = max(n_j . w0 - b_j, 0) (n_j . w0 - b_j on equalities), the
+    closed form every smooth wall and every box takes.
+
+    Returns the point, its multipliers lam (a,) (zero off the chosen set) and whether some
+    candidate was feasible (if none is, the least infeasible).
+    """
+    if orthogonal or normals.shape[0] == 1:
+        excess = normals @ w0 - b
+        lam = jnp.where(rows, jnp.where(equal, excess, jnp.maximum(excess, 0.0)), 0.0)
+        return w0 - lam @ normals, lam, jnp.asarray(True)
+    subsets = jnp.asarray(_subsets(normals.shape[0]))
+    gram = normals @ normals.T
+    residual = normals @ w0 - b
+
+    def candidate(s):
+        s = s & rows
+        lam, independent = _masked_solve(gram, residual, s)
+        w = w0 - lam @ normals
+        slack = normals @ w - b
+        # the rows in S hold by construction (to rounding, which grows as det G_S shrinks):
+        # only the others are tested
+        bad = jnp.max(jnp.where(rows & ~s, jnp.maximum(slack, 0.0), 0.0))
+        bad = jnp.where(jnp.any(equal & rows & ~s) | ~independent, jnp.inf, bad)
+        return w, lam, bad, jnp.sum((w - w0) ** 2)
+
+    w, lam, bad, dist = jax.vmap(candidate)(subsets)
+    ok = bad <= tol
+    best = _pick(ok, dist, bad)
+    return w[best], lam[best], jnp.any(ok)
+
+
+def _pick(ok, dist, fallback):
+    """Index of the smallest `dist` where `ok`, or of the smallest `fallback` if none is."""
+    return jnp.where(jnp.any(ok), jnp.argmin(jnp.where(ok, dist, jnp.inf)), jnp.argmin(fallback))
+
+
+class _Clauses(NamedTuple):
+    """A wall's pieces at one point, arranged by clause: the `a` largest of each clause."""
+
+    index: Int[Array, "c a"]  # piece indices (into the program's pieces)
+    present: Bool[Array, "c a"]
+    values: Float[Array, "c a"]
+    normals: Float[Array, "c a d"]
+    worst: Float[Array, " c"]  # max over the whole clause: <= 0 where the point is in it
+
+
 class AbstractWall(AbstractAtomConstraint):
     """Inequality g(x_a) = s d(x_a) + margin <= 0 on selected atoms, d a geometry's SDF.
 
-    s = +1 keeps atoms inside (d <= -margin), s = -1 outside (d >= margin).  The projection
-    x <- x - max(g, 0) s n(x) (n the SDF's normalised gradient) lands on the level set in one
-    step where the SDF is exact (its gradient has unit norm and points to the nearest
-    boundary point); for CSG bounds it is repeated (up to 8 times) while violated.  Forces
-    lose their component along s n only for atoms on the bound (g >= -tol) that are pushed
-    outward (f . s n > 0): the projection onto the cone of admissible directions (on the
-    bound: within `ctx.active`, a few ulps).
+    s = +1 keeps atoms inside (d <= -margin), s = -1 outside (d >= margin).  The set is
+    handled as a union of intersections of smooth pieces h_j <= 0 (`_wall_program`): a box's
+    faces, a cylinder's wall and caps, the leaves of a CSG tree.  Near an edge or a
+    corner several pieces are active at once, and every projection treats all of them
+    together, per atom (a QP over the few largest pieces of each clause, `_nearest`):
+
+    - positions: the Euclidean projection onto each clause by sequential projections onto
+      its pieces' linearisations, p <- argmin |p' - y|^2 s.t. h_j(p) + n_j . (p' - p) <= 0
+      (a fixed point is exactly a KKT point of the projection; one step is exact for planes,
+      so a box is clipped to [lo + margin, hi - margin] in one step, and for curved pieces the
+      steps contract by about distance / radius of curvature); the nearest clause wins;
+    - forces: the projection onto the tangent cone {v : n_j . v <= 0, j active}, an atom on
+      a piece within `ctx.active` (a few ulps), of the nearest clause containing the atom:
+      the projected gradient whose norm is the KKT residual that fmax tests;
+    - step directions: see `project_direction`.
+
+    The old single-normal step x <- x - max(g, 0) n and cone projection were exact only on
+    smooth parts: at a box's edge the SDF's gradient is the average of the two face normals,
+    a force pulling the atom out along the edge's diagonal was never fully blocked, and FIRE
+    and L-BFGS stalled at fmax ~ 2 (issue 17).
     """
 
     geometry: eqx.AbstractVar[AbstractGeometry]
@@ -361,55 +605,181 @@ class AbstractWall(AbstractAtomConstraint):
                 f"{name} geometry is {self.geometry.dim}D but the positions are {dim}D"
             )
 
+    def _program(self) -> _WallProgram:
+        return _wall_program(self.geometry, self.sign)  # static recursion, at trace time
+
     def _level(self, x):
-        d, grad = jax.vmap(jax.value_and_grad(self.geometry._sdf))(x)
-        n = safe_normalize(grad)
-        margin = self.margin.astype(x.dtype)
-        return self.sign * d + margin, self.sign * n
+        d = jax.vmap(self.geometry._sdf)(x)
+        return self.sign * d + self.margin.astype(x.dtype)
+
+    def _clauses(self, p: Float[Array, " d"]) -> _Clauses:
+        """The pieces at one point, the `a` = min(width, dim) largest of each clause: more
+        than dim smooth pieces meet at a point only in degenerate arrangements (the apex of
+        a pyramid), where the projections see the dim most violated."""
+        program = self._program()
+        pieces, clauses = program.pieces, program.clauses
+        margin = self.margin.astype(p.dtype)
+        values = pieces(p, margin)
+        normals = safe_normalize(jax.jacfwd(pieces)(p, margin))
+        width = max(len(c) for c in clauses)
+        a = min(width, p.shape[0], 3)
+        if clauses == (tuple(range(width)),):  # one clause (the common case): no gathers
+            present = jnp.ones((1, a), bool)
+            worst = jnp.max(values)[None]
+            if a == width:
+                index = jnp.arange(a, dtype=jnp.int32)[None, :]
+                return _Clauses(index, present, values[None, :], normals[None], worst)
+            _, index = jax.lax.top_k(values, a)
+            return _Clauses(index[None], present, values[index][None], normals[index][None], worst)
+        index = np.zeros((len(clauses), width), np.int32)
+        present = np.zeros((len(clauses), width), bool)
+        for i, c in enumerate(clauses):  # static: the clauses of the program
+            index[i, : len(c)] = c
+            present[i, : len(c)] = True
+        index, present = jnp.asarray(index), jnp.asarray(present)
+        key = jnp.where(present, values[index], -jnp.inf)
+        worst = jnp.max(key, axis=1)
+        if a < width:
+            _, pos = jax.lax.top_k(key, a)
+            index = jnp.take_along_axis(index, pos, axis=1)
+            present = jnp.take_along_axis(present, pos, axis=1)
+        return _Clauses(index, present, values[index], normals[index], worst)
 
     def _movable(self, x, ctx):
         return _mask(self.atoms, x.shape[0]) & ctx.free
 
-    def project_positions(self, x, ctx):
-        movable = self._movable(x, ctx)
+    def _sqp_step(self, p, y, k, tol):
+        """One step of the projection of y onto clause k from the iterate p: the QP over the
+        clause's pieces linearised at p, n_j . p' <= n_j . p - h_j (see the class doc)."""
+        cl = self._clauses(p)
+        normals, values, present = cl.normals[k], cl.values[k], cl.present[k]
+        b = normals @ p - values
+        orthogonal = self._program().orthogonal
+        return _nearest(y, normals, b, present, jnp.zeros_like(present), tol, orthogonal)[0]
 
-        def excess(x):
-            g, n = self._level(x)
-            return jnp.where(movable, jnp.maximum(g, 0.0), 0.0), n
+    def project_positions(self, x, ctx):
+        n_clauses = len(self._program().clauses)
+        dtype = x.dtype
+        scale = jnp.maximum(jnp.max(jnp.abs(x)), 1.0)
+        stop = tol = 16 * eps(dtype) * scale  # a fixed point, feasible, to a few ulps
+        violated = self._movable(x, ctx) & (self._pieces_violation(x) > 0)
+        clauses = jnp.arange(n_clauses)
+        # every atom's iterate for every clause, all atoms in one loop (which runs no step
+        # when nothing is violated, the common case once the atoms sit on the walls)
+        step = jax.vmap(
+            jax.vmap(lambda p, y, k: self._sqp_step(p, y, k, tol), in_axes=(0, None, 0)),
+            in_axes=(0, 0, None),
+        )
 
         def cond(carry):
-            x, it = carry
-            return (it < _WALL_STEPS) & (jnp.max(excess(x)[0]) > 0)
+            _, it, moved = carry
+            return (it < _WALL_STEPS) & (moved > stop)
 
         def body(carry):
-            x, it = carry
-            e, n = excess(x)
-            return x - e[:, None] * n, it + 1
+            p, it, _ = carry
+            new = jnp.where(violated[:, None, None], step(p, x, clauses), p)
+            return new, it + 1, jnp.max(safe_norm(new - p))
 
-        return jax.lax.while_loop(cond, body, (x, jnp.int32(0)))[0]
+        p0 = jnp.broadcast_to(x[:, None, :], (x.shape[0], n_clauses, x.shape[1]))
+        moved0 = jnp.where(jnp.any(violated), jnp.inf, 0.0).astype(dtype)
+        p, _, _ = jax.lax.while_loop(cond, body, (p0, jnp.int32(0), moved0))
+        if n_clauses == 1:
+            return p[:, 0]
+        # the nearest clause that holds its projection
+        worst = jax.vmap(jax.vmap(lambda q, k: self._clauses(q).worst[k], in_axes=(0, 0)))(
+            p, jnp.broadcast_to(clauses, p.shape[:2])
+        )
+        dist = jnp.sum((p - x[:, None, :]) ** 2, axis=2)
+        best = jax.vmap(lambda w, d: _pick(w <= ctx.active, d, w))(worst, dist)
+        return jnp.take_along_axis(p, best[:, None, None], axis=1)[:, 0]
+
+    def _pieces_violation(self, x):
+        """(n,) how far each atom is outside the set by its pieces (<= 0: inside)."""
+        return jax.vmap(lambda p: jnp.min(self._clauses(p).worst))(x)
+
+    def _cone(self, p, f, band):
+        """The tangent-cone projection of the force f at one point p: (projected force, the
+        chosen clause's pieces, multipliers and active mask)."""
+        cl = self._clauses(p)
+        active = cl.present & (cl.values >= -band)
+        tol = 64 * eps(f.dtype) * jnp.maximum(safe_norm(f), jnp.finfo(f.dtype).tiny)
+        if cl.worst.shape[0] == 1:
+            zeros = jnp.zeros(active.shape[1], f.dtype)
+            none = jnp.zeros_like(active[0])
+            orthogonal = self._program().orthogonal
+            w, lam, _ = _nearest(f, cl.normals[0], zeros, active[0], none, tol, orthogonal)
+            return w, cl.normals[0], lam, active[0], cl.index[0], jnp.int32(0), tol
+        w, lam, _ = jax.vmap(
+            lambda n, act: _nearest(
+                f, n, jnp.zeros(n.shape[0], f.dtype), act, jnp.zeros_like(act), tol
+            )
+        )(cl.normals, active)
+        # the union's tangent cone is the union of the cones of the clauses that contain p:
+        # its projection is the nearest of theirs
+        dist = jnp.sum((w - f[None, :]) ** 2, axis=1)
+        best = _pick(cl.worst <= band, dist, cl.worst)
+        return w[best], cl.normals[best], lam[best], active[best], cl.index[best], best, tol
 
     def project_forces(self, x, f, ctx):
-        g, n = self._level(x)
-        outward = vdot(f, n)
-        blocked = _mask(self.atoms, x.shape[0]) & (g >= -ctx.active) & (outward > 0)
-        return f - jnp.where(blocked, outward, 0.0)[:, None] * n
+        sel = _mask(self.atoms, x.shape[0])
+        w = jax.vmap(lambda p, g: self._cone(p, g, ctx.active)[0])(x, f)
+        return jnp.where(sel[:, None], w, f)
+
+    def _binding(self, p, f, band):
+        """At one point with the (unprojected) force f: the chosen clause's pieces, which of
+        them are active, which bind (a positive multiplier of the force projection), and a
+        signature of the binding set."""
+        _, normals, lam, active, index, clause, tol = self._cone(p, f, band)
+        binding = active & (lam > tol)
+        code = jnp.where(binding, index.astype(jnp.uint32) + jnp.uint32(1), jnp.uint32(0))
+        code = jnp.sum(code * jnp.uint32(2654435761), dtype=jnp.uint32)
+        return normals, active, binding, code + clause.astype(jnp.uint32)
+
+    def _direction(self, p, v, f, band):
+        """One atom's admissible step direction (see `project_direction`)."""
+        normals, active, binding, _ = self._binding(p, f, band)
+        tol = 64 * eps(v.dtype) * jnp.maximum(safe_norm(v), jnp.finfo(v.dtype).tiny)
+        orthogonal = self._program().orthogonal
+        zeros = jnp.zeros(normals.shape[0], v.dtype)
+        w = _nearest(v, normals, zeros, active, binding, tol, orthogonal)[0]
+        # a component into the binding pieces, which the position projection takes back.  On
+        # a flat face it changes nothing; on a curved one a step in the tangent plane alone
+        # leaves the surface by |step|^2 / (2 radius) on the feasible side (outside a ball):
+        # the atom no longer counts as on the wall, its full force comes back, and L-BFGS
+        # cycled on and off a sphere that many atoms pressed on (fmax 5-7, issue 17).  With
+        # it every step ends beyond the binding pieces (first order against second) and is
+        # projected back onto them, as the pressing force itself would be in the gradient
+        # projection method (Bertsekas, SIAM J. Control Optim. 20, 221 (1982)).  The
+        # direction u has n_j . u = 1 on every binding piece (N^T (N N^T)^-1 1), normalised (the
+        # sum of their normals if they are dependent).
+        ones = binding.astype(v.dtype)
+        if orthogonal or normals.shape[0] == 1:
+            into = safe_normalize(ones @ normals)
+        else:
+            mu, independent = _masked_solve(normals @ normals.T, ones, binding)
+            into = safe_normalize(jnp.where(independent, mu, ones) @ normals)
+        return w + jnp.where(jnp.any(binding), _PUSH * safe_norm(w), 0.0) * into
 
     def project_direction(self, x, v, f, ctx):
-        # an atom the forces press onto the bound (a positive multiplier) keeps no normal
-        # component at all, inward or outward: the face of the active set, as in projected
-        # quasi-Newton methods (Bertsekas, SIAM J. Control Optim. 20, 221 (1982)).  The cone
+        # an atom the forces press onto pieces of the wall (positive multipliers of the force
+        # projection) keeps no component along their normals, inward or outward: the face of
+        # the active set, as in projected quasi-Newton methods (Bertsekas, SIAM J. Control
+        # Optim. 20, 221 (1982)); other active pieces only lose outward components.  The cone
         # projection of `project_forces` would let a quasi-Newton direction, which is not the
         # force, step such an atom inward by a little every step while the force still
         # presses it outward: it would leave the active band, its unblocked force would set
         # fmax, and the next step would press it back (seen: LJ13 in a sphere of radius 1).
-        g, n = self._level(x)
-        on = _mask(self.atoms, x.shape[0]) & (g >= -ctx.active)
-        along = vdot(v, n)
-        drop = on & ((vdot(f, n) > 0) | (along > 0))
-        return v - jnp.where(drop, along, 0.0)[:, None] * n
+        sel = _mask(self.atoms, x.shape[0])
+        w = jax.vmap(lambda p, d, g: self._direction(p, d, g, ctx.active))(x, v, f)
+        return jnp.where(sel[:, None], w, v)
+
+    def active_signature(self, x, f, ctx):
+        sel = _mask(self.atoms, x.shape[0])
+        code = jax.vmap(lambda p, g: self._binding(p, g, ctx.active)[3])(x, f)
+        return jnp.where(sel, code, jnp.uint32(0))
 
     def violation(self, x, ctx):
-        g, _ = self._level(x)
+        g = self._level(x)
         return jnp.max(jnp.where(_mask(self.atoms, x.shape[0]), jnp.maximum(g, 0.0), 0.0))
 
 
@@ -440,7 +810,14 @@ class KeepInside(AbstractWall):
 
 class KeepOutside(AbstractWall):
     """Atoms (all, or `atoms`) stay outside `geometry`, at least `margin` from it:
-    d(x_a) >= margin."""
+    d(x_a) >= margin.
+
+    The outside of a box (or cylinder) is one piece, its SDF: with a margin its level set is
+    a rounded box, smooth, and the projections are exact; with margin 0 its edges and
+    corners are reflex (the allowed directions there are a union of half-spaces, not their
+    intersection), and the one normal of the SDF allows only some of them.  Inside a CSG
+    tree this applies to the leaves seen from outside (the ball of `Box - Sphere`).
+    """
 
     geometry: AbstractGeometry
     margin: Float[Array, ""] = eqx.field(
@@ -668,10 +1045,25 @@ def project_forces(constraints, x, f, ctx, sweeps: int):
 
 def project_directions(constraints, x, v, f, ctx, sweeps: int):
     """`project_forces` for a step direction v: each constraint's `project_direction` with
-    the unprojected forces f (the same order and rounds)."""
+    the unprojected forces f (the same order and rounds).
+
+    v = None asks for `active_signature(constraints, x, f, ctx)` instead: that is how a
+    solver holding only the driver's `tangent(v)` closure learns the active set."""
+    if v is None:
+        return active_signature(constraints, x, f, ctx)
     return _project_vector(
         constraints, x, v, ctx, sweeps, lambda c, w: c.project_direction(x, w, f, ctx)
     )
+
+
+def active_signature(constraints, x, f, ctx) -> Array:
+    """(n,) uint32 per atom: a code of every constraint's binding set at `x` under the
+    unprojected forces f (walls: the pieces an atom is pressed onto), equal where and only
+    where (up to hash collisions) the binding sets are equal."""
+    code = jnp.zeros(x.shape[0], jnp.uint32)
+    for k, c in enumerate(constraints):  # the few constraint objects
+        code = code * jnp.uint32(1000003) + c.active_signature(x, f, ctx) * jnp.uint32(2 * k + 1)
+    return code
 
 
 def violations(constraints, x, ctx) -> Float[Array, " k"]:

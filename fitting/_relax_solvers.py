@@ -7,7 +7,8 @@ and evaluates the new forces, so the solvers never see the energy function and r
 one `lax.while_loop` (and under `vmap` for batches).  `tangent(v)` makes any direction
 admissible (fixed atoms, active walls: no normal component where the forces press an atom
 onto a wall, no outward one elsewhere on it), which keeps velocities and quasi-Newton steps
-feasible.
+feasible; `tangent(None)` returns a code of the active set per row ((m,) uint32, or None
+without constraints), which L-BFGS can watch to restart its memory when the set changes.
 
 The step is scaled so that no row moves more than `maxstep` (ASE's `determine_step` for
 L-BFGS; for FIRE this per-atom cap replaces ASE's cap on the norm of the whole step): the
@@ -23,7 +24,7 @@ from typing import NamedTuple
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Bool, Float, Int
+from jaxtyping import Array, Bool, Float, Int, UInt32
 
 from opifex.geometry._numerics import eps, safe_norm
 
@@ -138,6 +139,15 @@ class FIRE(eqx.Module):
         return jnp.where(frozen, 0.0, dx), state
 
 
+def _signature(tangent: Callable, x: Array) -> Array:
+    """The active-set codes `tangent(None)` reports, (m,) uint32 (zero without constraints:
+    the identity `tangent` returns None)."""
+    code = tangent(None)
+    if code is None:
+        return jnp.zeros(x.shape[0], jnp.uint32)
+    return jnp.broadcast_to(jnp.asarray(code, jnp.uint32), x.shape[:1])
+
+
 class LBFGSState(NamedTuple):
     s: Float[Array, "k N"]  # a ring buffer of pairs: slot `head` is written next
     y: Float[Array, "k N"]
@@ -153,6 +163,7 @@ class LBFGSState(NamedTuple):
     f_prev: Float[Array, "m d"]
     started: Bool[Array, ""]
     resets: Int[Array, ""]
+    signature: UInt32[Array, " m"]  # the active set of the last step (`tangent(None)`)
 
 
 def _live(head: Array, count: Array, k: int) -> Bool[Array, " k"]:
@@ -208,6 +219,21 @@ class LBFGS(eqx.Module):
     curvature (y . s <= eps |y| |s|, possible when constraints switch on or off) or when p
     is not a descent direction (then p = f / alpha); ASE keeps such pairs, which can make H
     indefinite.
+
+    Under walls the direction is made admissible by the driver's `tangent` (no component
+    along the normals of the pieces an atom is pressed onto, none outward on other active
+    ones, and a step into the pressed ones that the position projection takes back, which
+    keeps atoms on curved walls; see `fitting._atom_constraints.AbstractWall`).  The pairs
+    are kept when the active set changes, as L-BFGS-B keeps them (Byrd, Lu, Nocedal & Zhu,
+    SIAM J. Sci. Comput. 16, 1190 (1995)); the pair across a change, whose y holds the jump
+    of the projected force, is kept only if it passes the curvature test.
+    `restart_on_active_change=True` instead clears the memory whenever the active set
+    (`tangent(None)`) changes, keeping the last H0 scale.  Measured on 8 random starts each
+    (fmax 1e-4, 2000 steps): 20 LJ atoms pulled onto a sphere, 13 and 20 pulled into a box,
+    all converged either way, in 52-233 steps kept and 62-295 restarted (with H0 = I / alpha
+    after each restart instead only 6/8 and 4/8 of the box cases converged): the sets change
+    at a third of the steps there, and the pairs mostly measure the atoms' interactions,
+    which the walls do not change.
     """
 
     memory: int = eqx.field(default=100, static=True)
@@ -215,12 +241,18 @@ class LBFGS(eqx.Module):
     alpha: Float[Array, ""] = eqx.field(default=70.0, converter=_positive("LBFGS alpha"))
     damping: Float[Array, ""] = eqx.field(default=1.0, converter=_positive("LBFGS damping"))
     scale_h0: bool = eqx.field(default=True, static=True)
+    restart_on_active_change: bool = eqx.field(default=False, static=True)
 
     def __check_init__(self):
         if not isinstance(self.memory, int) or isinstance(self.memory, bool) or self.memory < 1:
             raise ValueError(f"LBFGS memory must be a positive int, got {self.memory!r}")
         if not isinstance(self.scale_h0, bool):
             raise ValueError(f"LBFGS scale_h0 must be a bool, got {self.scale_h0!r}")
+        if not isinstance(self.restart_on_active_change, bool):
+            raise ValueError(
+                "LBFGS restart_on_active_change must be a bool, got "
+                f"{self.restart_on_active_change!r}"
+            )
 
     def init(self, x: Float[Array, "m d"], f: Float[Array, "m d"]) -> LBFGSState:
         k, size = self.memory, x.size
@@ -240,6 +272,7 @@ class LBFGS(eqx.Module):
             f_prev=f,
             started=jnp.asarray(False),
             resets=jnp.int32(0),
+            signature=jnp.zeros(x.shape[0], jnp.uint32),
         )
 
     def windows(self) -> tuple[int, ...]:
@@ -307,8 +340,15 @@ class LBFGS(eqx.Module):
         y_new = (state.f_prev - f).ravel()
         curvature = jnp.dot(s_new, y_new)
         good = curvature > eps(dtype) * safe_norm(s_new) * safe_norm(y_new)
-        push = state.started & good & ~frozen
-        reset = state.started & ~good & ~frozen
+        # optionally a new active set (an atom reached a wall, left it, slid onto an edge)
+        # restarts the memory: see `restart_on_active_change`
+        if self.restart_on_active_change:
+            signature = _signature(tangent, x)
+            switched = state.started & jnp.any(signature != state.signature)
+        else:
+            signature, switched = state.signature, jnp.asarray(False)
+        push = state.started & good & ~switched & ~frozen
+        reset = state.started & (~good | switched) & ~frozen
         # a pair that is not pushed may have d <= 0: replace it by harmless ones (discarded)
         s_new = jnp.where(push, s_new, 1.0)
         y_new = jnp.where(push, y_new, 1.0)
@@ -337,7 +377,7 @@ class LBFGS(eqx.Module):
         gamma = jnp.where(push, d / jnp.where(yy > 0, yy, 1.0), state.gamma)
         if not self.scale_h0:
             gamma = fixed
-        gamma = jnp.where(count > 0, gamma, fixed)
+        gamma = jnp.where(count > 0, gamma, jnp.where(switched, state.gamma, fixed))
         masks = (live, kept, slots == at)  # at: the new pair's row and column are `pending`
         operands = (state, s, y, r_inv, sy, f.ravel(), d, gamma, masks)
         branches = [partial(self._products, w, k) for w in self.windows()]
@@ -369,5 +409,6 @@ class LBFGS(eqx.Module):
             f_prev=keep(state.f_prev, f),
             started=state.started | ~frozen,
             resets=resets,
+            signature=keep(state.signature, signature),
         )
         return jnp.where(frozen, 0.0, dx), new_state
