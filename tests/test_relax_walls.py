@@ -21,7 +21,7 @@ from fitting._atom_constraints import AtomContext, KeepInside, KeepOutside
 from fitting._relax import relax
 from fitting._relax_solvers import FIRE, LBFGS
 from fitting.energies import FromFunction, LennardJones
-from opifex.geometry import Box, Difference, Intersection, Posed, Sphere
+from opifex.geometry import Box, Difference, Intersection, Posed, Sphere, Union
 from opifex.geometry.molecular import MolecularGeometry
 
 LJ = LennardJones(1.0, 1.0)
@@ -320,6 +320,32 @@ def test_position_projection_is_exact_on_csg_edges():
         on_ball = np.abs(gap(truth)) <= 1e-12
         print(type(geometry).__name__, "projections onto a rim:", np.sum(on_face & on_ball))
         assert np.sum(on_face & on_ball) >= 10
+
+
+def test_union_projections_pick_the_nearest_clause():
+    # an L-shaped union of two boxes (not convex): its set is the union of two clauses, the
+    # projection is the nearer of the two clippings, and at the reflex crease x = y = 1 the
+    # allowed directions are the union of the two boxes' cones
+    lo = np.zeros(3)
+    hi_a, hi_b = np.array([2.0, 1.0, 1.0]), np.array([1.0, 2.0, 1.0])
+    ell = Union(
+        Box(center=jnp.asarray(hi_a / 2), size=jnp.asarray(hi_a)),
+        Box(center=jnp.asarray(hi_b / 2), size=jnp.asarray(hi_b)),
+    )
+    wall = KeepInside(ell)
+    y = np.random.default_rng(2).uniform(-1.0, 3.5, (200, 3))
+    ours = np.asarray(eqx.filter_jit(wall.project_positions)(jnp.asarray(y), context(y)))
+    ca, cb = np.clip(y, lo, hi_a), np.clip(y, lo, hi_b)
+    nearer_a = np.linalg.norm(ca - y, axis=1) <= np.linalg.norm(cb - y, axis=1)
+    np.testing.assert_allclose(ours, np.where(nearer_a[:, None], ca, cb), atol=1e-14)
+    assert 20 < nearer_a.sum() < 180
+    crease = jnp.array([[1.0, 1.0, 0.5]] * 3)
+    f = jnp.array([[1.0, 0.5, 0.0], [0.5, 1.0, 0.3], [-1.0, 1.0, 0.0]])
+    # pulled out over A's top face it slides on it, over B's side face on that, and into B
+    # it is free
+    want = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.3], [-1.0, 1.0, 0.0]]
+    got = eqx.filter_jit(wall.project_forces)(crease, f, context(crease, active=1e-12))
+    np.testing.assert_allclose(np.asarray(got), want, atol=1e-15)
 
 
 # ---------------------------------------------------------------- clusters against SLSQP
