@@ -438,7 +438,7 @@ def test_bad_inputs_raise_before_any_work(minima):
         relax(mol, LJ, fmax=0.0)
     with pytest.raises(ValueError, match="cell"):
         relax(mol, LJ, cell=PeriodicCell(np.eye(2)))
-    with pytest.raises(ValueError, match="NaN"):
+    with pytest.raises(ValueError, match="positions must be finite"):
         relax(argon(np.full((2, 3), np.nan)), LJ)
     with pytest.raises(ValueError, match="relax_cell"):
         relax(mol, LJ, relax_cell=True)
