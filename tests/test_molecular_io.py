@@ -6,6 +6,7 @@ import os
 import re
 import sys
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -603,7 +604,11 @@ def test_write_rejects_pbc_without_cell_in_plain_mode(tmp_path):
 
 
 def test_write_rejects_non_finite_positions(tmp_path):
-    bad = MolecularGeometry(("H",), jnp.array([[0.0, jnp.inf, 0.0]]))
+    with pytest.raises(ValueError, match="positions must be finite"):
+        MolecularGeometry(("H",), jnp.array([[0.0, jnp.inf, 0.0]]))
+    # positions that became non-finite later (a leaf replaced, as optimisers do)
+    good = MolecularGeometry(("H",), jnp.zeros((1, 3)))
+    bad = eqx.tree_at(lambda m: m.positions, good, jnp.array([[0.0, jnp.inf, 0.0]]))
     with pytest.raises(ValueError, match="non-finite"):
         write_xyz(tmp_path / "x.xyz", bad)
 

@@ -414,10 +414,11 @@ def test_gradients_of_a_mixed_tree_match_central_differences():
             fd = (np.asarray(f(*up)) - np.asarray(f(*dn))) / (2 * h)
             exact = np.asarray(jac[i]).reshape(2, -1)[:, k]
             np.testing.assert_allclose(exact, fd, atol=1e-7, err_msg=f"argument {i}, entry {k}")
-    # NaN in a parameter propagates (DESIGN.md section 10), here through a traced vertex
+    # a NaN parameter is refused (DESIGN.md, NaN policy): traced, at run time, same message
     v = np.asarray(args[0]).copy()
     v[1, 0] = np.nan
-    assert np.all(np.isnan(np.asarray(f(_a(v), *args[1:]))))
+    with pytest.raises(Exception, match="vertices must be finite"):
+        jax.block_until_ready(f(_a(v), *args[1:]))
 
 
 def test_large_polygons_are_cut_against_the_other_leaves_only():
