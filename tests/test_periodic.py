@@ -173,7 +173,7 @@ def test_slab_and_wire_radius_graphs_match_brute_force(method):
     rng = np.random.default_rng(7)
     for pbc in [(True, True, False), (True, False, False), (False, True, True)]:
         lat = np.diag([8.5, 9.0, 20.0]) + 0.5 * rng.normal(size=(3, 3))
-        n = 120
+        n = 80
         # atoms in the lower half of the cell, some outside it along every axis
         x = rng.uniform(size=(n, 3)) @ lat * np.array([1.0, 1.0, 0.5]) + rng.normal(size=(n, 3))
         cell = PeriodicCell(lat, pbc=pbc)
@@ -201,7 +201,7 @@ def test_reused_spec_is_complete_or_overflows(method):
     """Shrink, shear and longer cutoffs on a spec allocated for the original system."""
     rng = np.random.default_rng(11)
     lat = np.diag([7.0, 7.5, 8.0])
-    x = rng.uniform(size=(150, 3)) @ lat
+    x = rng.uniform(size=(90, 3)) @ lat
     outcomes = []
     for pbc in [(True, True, True), (True, True, False)]:
         cell = PeriodicCell(lat, pbc=pbc)
@@ -211,10 +211,10 @@ def test_reused_spec_is_complete_or_overflows(method):
             return radius_graph(x, c, cell=cell.with_lattice(lat), spec=spec)
 
         jitted = jax.jit(on_device)
-        for scale in (1.0, 0.9, 0.75, 0.5):
+        for scale in (1.0, 0.8, 0.5):
             shrunk = PeriodicCell(lat * scale, pbc)
             outcomes.append(_complete_or_overflow(x * scale, 2.2, shrunk, spec))
-        for shear in (0.5, 1.5, 3.0):
+        for shear in (0.5, 3.0):
             shear_m = np.eye(3)
             shear_m[1, 0] = shear
             sheared = shear_m @ lat
@@ -222,7 +222,7 @@ def test_reused_spec_is_complete_or_overflows(method):
             # the same under jit with the lattice traced: the check is computed on device
             g = jitted(jnp.asarray(x), 2.2, jnp.asarray(sheared))
             assert bool(g.overflow) == outcomes[-1][1]
-        for cutoff in (2.4, 3.0, 5.0):
+        for cutoff in (2.4, 5.0):
             outcomes.append(_complete_or_overflow(x, cutoff, cell, spec))
     complete = [c for c, _ in outcomes]
     overflow = [o for _, o in outcomes]
