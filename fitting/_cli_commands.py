@@ -298,9 +298,16 @@ def run_relax(args: argparse.Namespace) -> int:
     }
     relaxed = out / "relaxed.xyz"
     out.mkdir(parents=True, exist_ok=True)
+    log = {**summary, "energies": energies.tolist()}
+    finite = np.all(np.isfinite(positions)) and np.isfinite(float(result.energy))
+    if not finite:  # no structure to write: keep the log (non-finite values become null)
+        written = write_json(out / "relax_log.json", log)
+        raise CliError(
+            f"{path}: non-finite energy after {int(result.steps)} steps (the relaxation blew "
+            f"up; overlapping atoms?); wrote {written}"
+        )
     forces = np.asarray(result.forces, dtype=np.float64)
     write_xyz(relaxed, result.molecule, cell=cell, info=xyz_info, arrays={"forces": forces})
-    log = {**summary, "energies": energies.tolist()}
     if sphere is None:
         log["fmax_per_step"] = _fmax_per_step(energy, result.trajectory.positions, cell, args.fix)
     files = [relaxed, write_json(out / "relax_log.json", log)]

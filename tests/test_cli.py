@@ -470,6 +470,13 @@ def test_relax_inside_sphere_and_errors(tmp_path, capsys):
         assert main(args) == 2
         _one_error_line(capsys, expected)
     assert not (tmp_path / "x").exists()
+    # a relaxation that blows up (coincident atoms: infinite LJ energy) keeps its log
+    (tmp_path / "same.xyz").write_text("2\n\nAr 0 0 0\nAr 0 0 0\n")
+    assert main(["relax", str(tmp_path / "same.xyz"), "--out", str(tmp_path / "y")]) == 2
+    _one_error_line(capsys, "same.xyz: non-finite energy after 0 steps", "relax_log.json")
+    log = json.loads((tmp_path / "y" / "relax_log.json").read_text())
+    assert log["success"] is False and log["final_energy"] is None
+    assert not (tmp_path / "y" / "relaxed.xyz").exists()
 
 
 # ---------------------------------------------------------------- train
