@@ -249,7 +249,32 @@ def _check_points(points: np.ndarray, path: Path) -> np.ndarray:
     return points
 
 
+def _check_npy_size(path: Path) -> None:
+    """Refuse a header that promises more data than the file holds (before allocating it:
+    a 128-byte file may claim 146 TiB)."""
+    try:
+        with open(path, "rb") as f:
+            version = np.lib.format.read_magic(f)
+            if version == (1, 0):
+                shape, _, dtype = np.lib.format.read_array_header_1_0(f)
+            else:
+                shape, _, dtype = np.lib.format.read_array_header_2_0(f)
+            offset = f.tell()
+    except (ValueError, OSError, EOFError):
+        return  # np.load reports malformed headers itself
+    if dtype.hasobject:
+        return
+    need = dtype.itemsize * int(np.prod(shape, dtype=object))
+    have = path.stat().st_size - offset
+    if need > have:
+        raise CliError(
+            f"{path}: the .npy header promises shape {tuple(shape)} ({need} bytes of data) but "
+            f"the file holds {have}: truncated or not a point array"
+        )
+
+
 def _read_npy(path: Path) -> np.ndarray:
+    _check_npy_size(path)
     try:
         arr = np.load(path, allow_pickle=False)
     except ValueError as err:  # object arrays need pickle: refused

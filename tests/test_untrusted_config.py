@@ -44,3 +44,24 @@ def test_ordinary_configs_still_load(tmp_path):
     assert read_config(path, "model file") == {
         "a": {"shape": "circle", "center": [0, 0], "radius": 1.0}
     }
+
+
+def test_npy_header_promising_more_than_the_file_holds(tmp_path):
+    import struct
+
+    import numpy as np
+
+    from fitting._cli_io import read_points
+
+    header = "{'descr': '<f8', 'fortran_order': False, 'shape': (10000000000000, 2), }"
+    header = header + " " * (118 - len(header)) + "\n"
+    (tmp_path / "huge.npy").write_bytes(
+        b"\x93NUMPY\x01\x00" + struct.pack("<H", len(header)) + header.encode() + b"\0" * 64
+    )
+    with pytest.raises(CliError, match=r"huge.npy: the .npy header promises shape"):
+        read_points(tmp_path / "huge.npy")
+    np.save(tmp_path / "ok.npy", np.ones((5, 2)))
+    (tmp_path / "cut.npy").write_bytes((tmp_path / "ok.npy").read_bytes()[:-8])
+    with pytest.raises(CliError, match="truncated"):
+        read_points(tmp_path / "cut.npy")
+    np.testing.assert_array_equal(read_points(tmp_path / "ok.npy"), np.ones((5, 2)))
