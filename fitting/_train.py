@@ -322,7 +322,15 @@ def _read_checkpoint(path: Path, like) -> tuple[dict, Any]:
             raise ValueError(f"{path}: not a train_operator checkpoint ({err})") from None
         if not isinstance(header, dict) or header.get("format") != _FORMAT:
             raise ValueError(f"{path}: not a {_FORMAT} checkpoint")
-        return header, eqx.tree_deserialise_leaves(fh, like)
+        try:
+            arrays = eqx.tree_deserialise_leaves(fh, like)
+        except Exception as err:  # a cut file or another model's arrays: never a traceback
+            raise ValueError(
+                f"{path}: a truncated or damaged checkpoint, or one of a model with another "
+                f"structure or sizes ({type(err).__name__}); train into a new folder or "
+                "restore the file"
+            ) from None
+        return header, arrays
 
 
 def load_trained(path, model, geometry=None):

@@ -438,6 +438,11 @@ def test_resume_reproduces_the_uninterrupted_run_bitwise(lj5, trained, tmp_path)
     (tmp_path / "c" / "last.ckpt").write_bytes(b"garbage\n")
     with pytest.raises(ValueError, match=r"last\.ckpt"):
         _lj5_run(lj5, tmp_path / "c", resume=True)
+    # a checkpoint cut short (a full disk, a copy interrupted): one ValueError, no traceback
+    data = (tmp_path / "b" / "last.ckpt").read_bytes()
+    (tmp_path / "c" / "last.ckpt").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="truncated or damaged checkpoint"):
+        _lj5_run(lj5, tmp_path / "c", resume=True)
 
 
 def test_energy_term_fit_early_stopping_and_errors(lj5, capsys):
