@@ -83,6 +83,14 @@ OUTPUT (in --out, else checkpoint_dir): best.eqx (best weights), last.ckpt (full
 """
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the command line's error contract: one line on stderr, exit status 2
+    (argparse's default prints the whole usage block first)."""
+
+    def error(self, message: str):
+        self.exit(2, f"opifex-fit: error: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of `opifex-fit` (all subcommands)."""
     common = argparse.ArgumentParser(add_help=False)
@@ -92,7 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_argument(
         "--float32", action="store_true", help="compute in float32 (default float64)"
     )
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog=PROG,
         description="opifex geometry and differentiable fitting: demo and pipelines",
         epilog="Run 'opifex-fit COMMAND --help' for each command's options.",

@@ -613,6 +613,19 @@ def test_help(capsys):
         main(["relax", "--solver", "bfgs", "x.xyz"])
     assert exit_.value.code == 2
     assert "invalid choice: 'bfgs'" in capsys.readouterr().err
+    # argparse's errors keep the one-line contract too (no usage block)
+    for argv, expected in [
+        (["fit-shape", "points.csv"], "the following arguments are required: model"),
+        (["relax", "--bogus", "x.xyz"], "unrecognized arguments: --bogus"),
+        (["relax", "x.xyz", "--fmax", "abc"], "argument --fmax: invalid float value: 'abc'"),
+        (["nope"], "invalid choice: 'nope'"),
+    ]:
+        with pytest.raises(SystemExit) as exit_:
+            main(argv)
+        assert exit_.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("opifex-fit: error: "), err
+        assert expected in err[0] and "--help" in err[0]
     run = subprocess.run(
         [sys.executable, "-m", "fitting", "--help"],
         capture_output=True,
