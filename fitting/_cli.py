@@ -299,6 +299,10 @@ def _check_positive(args: argparse.Namespace) -> None:
 
 def _dispatch(args: argparse.Namespace) -> int:
     _check_positive(args)
+    if getattr(args, "out", None):
+        from ._result import remove_stale_temporaries
+
+        remove_stale_temporaries(args.out)  # left by an earlier run killed mid-write
     if args.command == "demo":
         from ._demo import run_demo
 

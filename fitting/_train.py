@@ -38,7 +38,7 @@ from opifex.geometry._validation import check_int
 from opifex.neural.operators.graph import GraphNeuralOperator
 
 from ._datasets import EnergyDataset, FieldDataset, _as_key, host_rng
-from ._result import _atomic_write
+from ._result import _atomic_write, remove_stale_temporaries
 from ._train_losses import call_loss, resolve_loss
 from .energies._operator import GNOEnergy
 
@@ -483,6 +483,8 @@ def train_operator(
     state = {"epoch": 0, "history": {}, "best_loss": math.inf, "best_epoch": -1, "bad": 0}
     best_params, finished = params, None
     ckpt_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
+    if ckpt_dir is not None:
+        remove_stale_temporaries(ckpt_dir)  # left by a run killed mid-write
     last_path = None if ckpt_dir is None else ckpt_dir / LAST
     best_path = None if ckpt_dir is None else ckpt_dir / BEST
     if resume and last_path.exists():

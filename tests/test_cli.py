@@ -636,3 +636,27 @@ def test_help(capsys):
     assert run.returncode == 0
     for command in ("demo", "fit-shape", "relax", "train"):
         assert command in run.stdout
+
+
+def test_outputs_are_readable_and_stale_temporaries_are_removed(tmp_path, capsys):
+    """Outputs get the umask's permissions (not mkstemp's 0600), and the temporary files of
+    a run killed mid-write are cleaned when the next run starts in the folder."""
+    import os
+
+    out = tmp_path / "out"
+    out.mkdir()
+    stale = [out / ".relax_log.json.ab3_x9zq.tmp", out / ".last.ckpt.k2m4n6p8.tmp"]
+    for p in stale:
+        p.write_text("half a file")
+    keep = out / "notes.tmp"  # not one of ours
+    keep.write_text("mine")
+    (tmp_path / "a.xyz").write_text("2\n\nAr 0 0 0\nAr 1.2 0 0\n")
+    old = os.umask(0o022)
+    try:
+        assert main(["relax", str(tmp_path / "a.xyz"), "--out", str(out), "--no-plot"]) == 0
+    finally:
+        os.umask(old)
+    capsys.readouterr()
+    assert not any(p.exists() for p in stale) and keep.exists()
+    for name in ("relaxed.xyz", "relax_log.json"):
+        assert (out / name).stat().st_mode & 0o777 == 0o644
