@@ -156,6 +156,9 @@ def test_nonfinite_traced_parameters_fail_at_run_time():
         return Circle(center=jnp.array([0.0, r]), radius=1.0).distance(jnp.zeros(2))
 
     assert float(dist(0.5)) == pytest.approx(-0.5)
+    # a list holding a traced value converts too (the type check must not call np.asarray)
+    listed = jax.jit(lambda r: Circle(center=[r, 0.0], radius=1.0).distance(jnp.zeros(2)))
+    assert float(listed(0.5)) == pytest.approx(-0.5)
     with pytest.raises(Exception, match="center must be finite"):
         dist(jnp.nan).block_until_ready()
 

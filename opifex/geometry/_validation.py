@@ -56,7 +56,10 @@ def check_value(arr: Array, predicate, name: str, what: str) -> Array:
 
 def _number_array(x: ArrayLike, name: str) -> Array:
     """A float array from a real numeric input; bools and complex numbers are refused."""
-    kind = np.asarray(x).dtype.kind if not isinstance(x, jax.Array) else jnp.asarray(x).dtype.kind
+    try:
+        kind = jnp.asarray(x).dtype.kind  # (lists may hold tracers: not np.asarray)
+    except TypeError:
+        raise ValueError(f"{name} must be a real number or array of them, got {x!r}") from None
     if kind == "b":
         raise ValueError(f"{name} must be a real number or array of them, got a bool: {x!r}")
     if kind == "c":
