@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from jaxtyping import Array
 from scipy.optimize import minimize, nnls
+from test_relax import icosahedron13
 
 from fitting._atom_constraints import AtomContext, KeepInside, KeepOutside
 from fitting._relax import relax
@@ -351,16 +352,6 @@ def test_union_projections_pick_the_nearest_clause():
 # ---------------------------------------------------------------- clusters against SLSQP
 
 
-def _icosahedron13() -> np.ndarray:
-    phi = (1 + math.sqrt(5)) / 2
-    v = []
-    for a in (-1, 1):
-        for b in (-phi, phi):
-            v += [(0, a, b), (a, b, 0), (b, 0, a)]
-    v = np.asarray(v, float)
-    return np.vstack([np.zeros(3), 1.1 * v / np.linalg.norm(v[0])])
-
-
 def _pair_distances(x):
     return np.sort(np.linalg.norm(x[:, None] - x[None], axis=-1)[np.triu_indices(len(x), 1)])
 
@@ -377,7 +368,7 @@ def test_lj13_pressed_into_a_box_matches_slsqp(solver):
     # the same (clipped) start reaches the same constrained minimum.
     half = np.array([0.85, 0.85, 0.5])
     box = Box(center=jnp.zeros(3), size=jnp.asarray(2 * half))
-    start = _icosahedron13() + 0.02 * np.random.default_rng(3).standard_normal((13, 3))
+    start = icosahedron13() + 0.02 * np.random.default_rng(3).standard_normal((13, 3))
     res = relax(
         argon(start),
         LJ,

@@ -239,12 +239,8 @@ class PeriodicCell(eqx.Module):
         `cutoff` sees at most one image of each atom when 2 cutoff < min(image_widths),
         whatever basis the cell was given in.
         """
-        periodic = jnp.asarray(self.pbc)
-        basis = jnp.asarray(self._reduction, self.lattice_vectors.dtype) @ self.lattice_vectors
-        basis = basis * periodic[:, None]
-        gram = basis @ basis.T + jnp.diag(~periodic).astype(basis.dtype)
-        dual = jnp.linalg.solve(gram, basis)  # rows D_k with b_i . D_k = delta_ik
-        return jnp.where(periodic, 1.0 / safe_norm(dual), jnp.inf)
+        dual = _reduced_dual(self.lattice_vectors, self._reduction, self.pbc)
+        return jnp.where(jnp.asarray(self.pbc), 1.0 / safe_norm(dual), jnp.inf)
 
     def with_lattice(self, lattice_vectors: Float[ArrayLike, "d d"]) -> PeriodicCell:
         """The same cell (pbc and minimum-image tables) with other lattice vectors.
@@ -306,12 +302,9 @@ class PeriodicCell(eqx.Module):
         """
         d = jax.lax.stop_gradient(as_float_array(displacement))
         lattice = jax.lax.stop_gradient(self.lattice_vectors).astype(d.dtype)
-        periodic = jnp.asarray(self.pbc, d.dtype)
         u = jnp.asarray(self._reduction, d.dtype)
-        basis = (u @ lattice) * periodic[:, None]  # reduced periodic rows, open rows zero
-        # coordinates of the projection onto the periodic span: f = (B B^T)^-1 B v
-        gram = basis @ basis.T + jnp.diag(1 - periodic)
-        project = jnp.linalg.solve(gram, basis)  # (d, d)
+        # coordinates in the reduced basis of the projection onto the periodic span
+        project = _reduced_dual(lattice, self._reduction, self.pbc)
         rel_coeff = jnp.asarray(self._relevant, d.dtype)
         rel = rel_coeff @ lattice  # (m, d)
 
@@ -350,6 +343,15 @@ class PeriodicCell(eqx.Module):
     ) -> Float[Array, "..."]:
         """Distance between a and the nearest periodic image of b."""
         return safe_norm(self.minimum_image(as_float_array(b) - as_float_array(a)))
+
+
+def _reduced_dual(lattice: Array, reduction, pbc) -> Array:
+    """Rows D_k with b_i . D_k = delta_ik for the reduced periodic rows b_i = (U L)_i, within
+    their span ((B B^T)^-1 B); rows of open axes are zero.  D @ v are v's coordinates."""
+    periodic = jnp.asarray(pbc)
+    basis = (jnp.asarray(reduction, lattice.dtype) @ lattice) * periodic[:, None]
+    gram = basis @ basis.T + jnp.diag(~periodic).astype(lattice.dtype)
+    return jnp.linalg.solve(gram, basis)
 
 
 def _check_lattice(lat: np.ndarray) -> None:
